@@ -1,0 +1,72 @@
+"""The control-law interface and the registry that maps parameter names to law classes."""
+
+from __future__ import annotations
+
+import math
+from typing import ClassVar
+
+import numpy as np
+
+from motion_control.gains import Gains
+from motion_control.model import RobotModel
+
+REGISTRY: dict[str, type[ControlLaw]] = {}
+
+
+def register(cls: type[ControlLaw]) -> type[ControlLaw]:
+    """Class decorator: make ``cls`` selectable by its ``name``."""
+    REGISTRY[cls.name] = cls
+    return cls
+
+
+class ControlLaw:
+    """τ = law(q, q̇, q_d, q̇_d, q̈_d); all vectors (n,) in model joint order.
+
+    ``torque`` may return a buffer owned by Pinocchio's data: callers copy it (ControlLoop
+    does). Laws never validate or clamp: ControlLoop does that once for all of them.
+    """
+
+    name: ClassVar[str] = ""
+    integrates: ClassVar[bool] = False  # keeps ∫e: reset() restarts it
+
+    def __init__(self, model: RobotModel, gains: Gains) -> None:
+        self.check(gains)
+        self.model = model
+        self.m, self.d = model.model, model.data
+        self.kp, self.kv, self.ki = gains.kp, gains.kv, gains.ki
+        self.gains = gains
+
+    @classmethod
+    def check(cls, gains: Gains) -> None:
+        """Refuse gains this law cannot run with (GainError). make_gains checked the rest."""
+
+    def reset(self) -> None:
+        """Forget internal state (integrators)."""
+
+    def torque(self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray,
+               a_d: np.ndarray, dt: float) -> np.ndarray:
+        raise NotImplementedError
+
+
+class Integrator:
+    """∫e dt by forward Euler, each entry clamped to ±limit (anti-windup)."""
+
+    def __init__(self, limit: np.ndarray) -> None:
+        self.limit = limit
+        self.value = np.zeros_like(limit)
+
+    def reset(self) -> None:
+        self.value = np.zeros_like(self.limit)
+
+    def add(self, e: np.ndarray, dt: float) -> np.ndarray:
+        """∫e ← clamp(∫e + e dt, −limit, limit); returns ∫e (n,).
+
+        A non-finite e or dt is returned into the torque (so the step is refused) but never
+        stored: one bad state cannot poison the integrator.
+        """
+        v = self.value + e * dt
+        if not math.isfinite(v @ v):
+            return v
+        np.clip(v, -self.limit, self.limit, out=v)
+        self.value = v
+        return v

@@ -1,0 +1,76 @@
+"""One control step around any law: state validation, the law, finiteness, effort clamp."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from motion_control.errors import StateError
+from motion_control.laws.base import ControlLaw
+
+
+class ControlLoop:
+    """τ = clamp(law(q, q̇, q_d, q̇_d, q̈_d), −τ_max, τ_max), never non-finite.
+
+    A non-finite or wrongly-shaped state raises StateError and nothing is commanded; the law's
+    state (integrator) is not advanced past that point by the caller. ``saturations`` counts
+    the steps in which at least one joint was clamped.
+    """
+
+    def __init__(self, law: ControlLaw, effort_limit: np.ndarray | None = None) -> None:
+        self.law = law
+        n = law.model.n
+        self.n = n
+        self.set_effort_limit(law.model.effort_limit if effort_limit is None else effort_limit)
+        self.saturations = 0
+        self.steps = 0
+
+    def set_effort_limit(self, limit: np.ndarray) -> None:
+        """τ_max (n,), all > 0; inf means unlimited."""
+        limit = np.array(limit, dtype=float).reshape(-1)
+        if limit.size == 1:
+            limit = np.full(self.n, limit[0])
+        if limit.size != self.n or np.isnan(limit).any() or (limit <= 0).any():
+            raise ValueError(f"effort_limit must be 1 or {self.n} positive values, got "
+                             f"{limit.tolist()}")
+        self.upper, self.lower = limit, -limit
+        # ‖τ‖² at or below min(τ_max)² cannot exceed any joint's limit: the clamp is skipped.
+        self._free_sq = float(np.min(limit)) ** 2
+
+    def set_law(self, law: ControlLaw) -> None:
+        """Switch law; the new one starts with its integrators at zero (bumpless for ∫e)."""
+        law.reset()
+        self.law = law
+
+    def step(self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray,
+             a_d: np.ndarray, dt: float = 0.0) -> np.ndarray:
+        """The clamped torque (n,) for state (q, q̇) and reference (q_d, q̇_d, q̈_d)."""
+        if q.shape != (self.n,) or v.shape != (self.n,):
+            raise StateError(f"state has {q.shape} positions and {v.shape} velocities; "
+                             f"expected ({self.n},) each")
+        tau = self.law.torque(q, v, q_d, v_d, a_d, dt)
+        sq = tau @ tau  # NaN/inf in the state or the law's output make this non-finite
+        if not math.isfinite(sq):
+            self._raise_non_finite(q, v, q_d, v_d, a_d)
+        self.steps += 1
+        if sq <= self._free_sq:
+            return tau.copy()
+        out = np.maximum(tau, self.lower)
+        np.minimum(out, self.upper, out=out)
+        if out @ out < sq:
+            self.saturations += 1
+        return out
+
+    def _raise_non_finite(self, q, v, q_d, v_d, a_d) -> None:
+        for name, x in (("position", q), ("velocity", v)):
+            bad = np.flatnonzero(~np.isfinite(x))
+            if bad.size:
+                raise StateError(f"non-finite {name} at joint index {int(bad[0])}: "
+                                 f"{x[bad[0]]}; no command computed")
+        for name, x in (("reference position", q_d), ("reference velocity", v_d),
+                        ("reference acceleration", a_d)):
+            if not np.isfinite(x).all():
+                raise StateError(f"non-finite {name}; no command computed")
+        raise StateError("the law's torque is not finite (state out of range?); "
+                         "no command computed")

@@ -1,0 +1,30 @@
+"""ament_python package motion_control: ``colcon build`` on ROS 2 Jazzy, ``pip install`` elsewhere."""
+
+from glob import glob
+
+from setuptools import setup
+
+PACKAGE = "motion_control"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=[PACKAGE, f"{PACKAGE}.laws", "sim_bridge"],
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/config", glob("config/*")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="motion_control developers",
+    maintainer_email="motion-control@example.com",
+    description="Classic robot-arm motion-control laws as a ROS 2 torque controller.",
+    license="Apache-2.0",
+    tests_require=["pytest"],
+    entry_points={
+        "console_scripts": [
+            "demo = motion_control.cli.demo:main",
+        ],
+    },
+)

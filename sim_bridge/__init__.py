@@ -1,0 +1,1 @@
+"""sim_bridge: the pybullet simulator that stands in for the hardware."""

@@ -1,0 +1,176 @@
+"""The pybullet world that stands in for the hardware (no rclpy).
+
+Configured so that the plant equals the Pinocchio model (each setting measured to matter):
+gravity set (pybullet's default is 0), inertia from the URDF, the default velocity motors off,
+and joint and link damping zeroed. Friction, disturbances, payloads, effort limits and sensor
+noise are then added explicitly, only when asked for, and are known.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import pybullet as p
+
+GRAVITY = 9.81
+
+
+class CommandError(ValueError):
+    """A torque command of the wrong length or with a non-finite value; never applied."""
+
+
+@dataclass
+class WorldConfig:
+    """What the world loads and what it injects. Per-joint values accept one number or n."""
+
+    urdf_path: str
+    joints: Sequence[str] = ()  # torque-controlled joints, in command order; () = all movable
+    time_step: float = 0.001
+    initial_positions: Sequence[float] = ()  # of ``joints``; () = zeros
+    held_positions: Mapping[str, float] = field(default_factory=dict)  # other joints' targets
+    viscous_friction: float | Sequence[float] = 0.0  # τ_f = −b q̇  (N·m·s/rad)
+    coulomb_friction: float | Sequence[float] = 0.0  # τ_f = −f_c sign(q̇)  (N·m)
+    disturbance: float | Sequence[float] = 0.0  # constant τ_dist added to every command
+    payload_mass: float = 0.0  # kg added at the centre of mass of payload_link
+    payload_link: str = ""
+    effort_limit: float | Sequence[float] | None = None  # actuator limit; None = no limit
+    position_noise: float = 0.0  # std of Gaussian noise on measured q (rad)
+    velocity_noise: float = 0.0  # std of Gaussian noise on measured q̇ (rad/s)
+    seed: int = 0
+
+
+def _per_joint(name: str, value, n: int) -> np.ndarray:
+    arr = np.array(value, dtype=float).reshape(-1)
+    if arr.size == 1:
+        arr = np.full(n, arr[0])
+    if arr.size != n or not np.isfinite(arr).all():
+        raise ValueError(f"{name} must be 1 or {n} finite values, got {arr.tolist()}")
+    return arr
+
+
+class World:
+    """A fixed-base arm in a pybullet DIRECT client, torque-controlled at ``time_step``."""
+
+    def __init__(self, config: WorldConfig) -> None:
+        self.config = config
+        self.client = p.connect(p.DIRECT)
+        try:
+            self._build(config)
+        except Exception:
+            p.disconnect(self.client)
+            raise
+
+    def _build(self, cfg: WorldConfig) -> None:
+        c = self.client
+        p.setGravity(0, 0, -GRAVITY, physicsClientId=c)
+        p.setTimeStep(cfg.time_step, physicsClientId=c)
+        self.body = p.loadURDF(cfg.urdf_path, useFixedBase=True,
+                               flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c)
+        index, movable = {}, []
+        for j in range(p.getNumJoints(self.body, physicsClientId=c)):
+            info = p.getJointInfo(self.body, j, physicsClientId=c)
+            name = info[1].decode()
+            index[name] = j
+            index[info[12].decode()] = j  # link name -> the joint that moves it
+            if info[2] in (p.JOINT_REVOLUTE, p.JOINT_PRISMATIC):
+                movable.append(name)
+        self.link_index = index
+        self.joint_names = list(cfg.joints) or movable
+        unknown = [j for j in self.joint_names if j not in movable]
+        if unknown:
+            raise ValueError(f"joint(s) {unknown} not movable in {cfg.urdf_path}; "
+                             f"movable joints are {movable}")
+        self.n = n = len(self.joint_names)
+        self.indices = [index[j] for j in self.joint_names]
+        self.held = {j: float(cfg.held_positions.get(j, 0.0)) for j in movable
+                     if j not in self.joint_names}
+        for link in range(-1, p.getNumJoints(self.body, physicsClientId=c)):
+            p.changeDynamics(self.body, link, linearDamping=0.0, angularDamping=0.0,
+                             jointDamping=0.0, physicsClientId=c)
+        for j in self.indices:  # the default velocity motors act as strong brakes: off
+            p.setJointMotorControl2(self.body, j, p.VELOCITY_CONTROL, force=0.0,
+                                    physicsClientId=c)
+        for name, target in self.held.items():
+            p.resetJointState(self.body, index[name], target, 0.0, physicsClientId=c)
+            p.setJointMotorControl2(self.body, index[name], p.POSITION_CONTROL,
+                                    targetPosition=target, force=500.0, physicsClientId=c)
+        if cfg.payload_mass:
+            if cfg.payload_link not in index:
+                raise ValueError(f"payload_link {cfg.payload_link!r} is not a link of the robot")
+            li = index[cfg.payload_link]
+            mass = p.getDynamicsInfo(self.body, li, physicsClientId=c)[0]
+            p.changeDynamics(self.body, li, mass=mass + cfg.payload_mass, physicsClientId=c)
+        self.viscous = _per_joint("viscous_friction", cfg.viscous_friction, n)
+        self.coulomb = _per_joint("coulomb_friction", cfg.coulomb_friction, n)
+        self.disturbance = _per_joint("disturbance", cfg.disturbance, n)
+        self.effort_limit = (np.full(n, np.inf) if cfg.effort_limit is None
+                             else _per_joint("effort_limit", cfg.effort_limit, n))
+        self.rng = np.random.default_rng(cfg.seed)
+        self.time = 0.0
+        self.steps = 0
+        self.applied = np.zeros(n)
+        q0 = cfg.initial_positions if len(cfg.initial_positions) else np.zeros(n)
+        self.reset(_per_joint("initial_positions", q0, n))
+
+    def reset(self, q: Sequence[float], v: Sequence[float] | None = None) -> None:
+        """Put the controlled joints at q (n,) with velocity v (n,) (zero if None)."""
+        v = np.zeros(self.n) if v is None else v
+        for j, qi, vi in zip(self.indices, q, v, strict=True):
+            p.resetJointState(self.body, j, float(qi), float(vi), physicsClientId=self.client)
+
+    def true_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """(q, q̇) (n,) each, exactly, without sensor noise."""
+        states = p.getJointStates(self.body, self.indices, physicsClientId=self.client)
+        return (np.array([s[0] for s in states]), np.array([s[1] for s in states]))
+
+    def state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Measured (q, q̇, τ_applied) (n,) each; noise added if configured."""
+        q, v = self.true_state()
+        if self.config.position_noise:
+            q = q + self.rng.normal(0.0, self.config.position_noise, self.n)
+        if self.config.velocity_noise:
+            v = v + self.rng.normal(0.0, self.config.velocity_noise, self.n)
+        return q, v, self.applied.copy()
+
+    def check_command(self, tau: Sequence[float]) -> np.ndarray:
+        """The command as an (n,) array, or CommandError naming what is wrong."""
+        arr = np.asarray(tau, dtype=float).reshape(-1)
+        if arr.size != self.n:
+            raise CommandError(f"command has {arr.size} values; expected {self.n} "
+                               f"(one per joint: {self.joint_names})")
+        if not np.isfinite(arr).all():
+            raise CommandError(f"command has a non-finite value at index "
+                               f"{int(np.flatnonzero(~np.isfinite(arr))[0])}; not applied")
+        return arr
+
+    def step(self, tau: Sequence[float]) -> None:
+        """Apply τ for one time step: saturate, add disturbance and friction, integrate.
+
+        τ_joint = clamp(τ, ±τ_max) + τ_dist − b q̇ − f_c sign(q̇).
+        """
+        tau = self.check_command(tau)
+        actuator = np.minimum(np.maximum(tau, -self.effort_limit), self.effort_limit)
+        total = actuator + self.disturbance
+        if self.viscous.any() or self.coulomb.any():
+            _, v = self.true_state()
+            total = total - self.viscous * v - self.coulomb * np.sign(v)
+        p.setJointMotorControlArray(self.body, self.indices, p.TORQUE_CONTROL,
+                                    forces=total.tolist(), physicsClientId=self.client)
+        p.stepSimulation(physicsClientId=self.client)
+        self.applied = actuator
+        self.time = (self.steps + 1) * self.config.time_step
+        self.steps += 1
+
+    def close(self) -> None:
+        """Disconnect the pybullet client."""
+        if self.client is not None and p.isConnected(self.client):
+            p.disconnect(self.client)
+        self.client = None
+
+    def __enter__(self) -> World:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

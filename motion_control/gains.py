@@ -44,7 +44,7 @@ def from_natural_frequency(omega: np.ndarray, zeta: np.ndarray) -> tuple[np.ndar
 
 
 def routh_hurwitz(kp: np.ndarray, kv: np.ndarray, ki: np.ndarray) -> None:
-    """Refuse PID inverse-dynamics gains unless s³ + K_v s² + K_p s + K_i is Hurwitz: K_i < K_p K_v."""
+    """Refuse PID-ID gains unless s³ + K_v s² + K_p s + K_i is Hurwitz: K_i < K_p K_v."""
     bad = np.flatnonzero(ki >= kp * kv)
     if bad.size:
         i = int(bad[0])

@@ -55,13 +55,15 @@ class RobotModel:
             full = pin.buildModelFromXML(urdf)
         except (RuntimeError, ValueError) as exc:
             raise ModelError(f"cannot parse the URDF: {exc}") from exc
-        movable = [n for n in list(full.names)[1:] if full.joints[full.getJointId(n)].nv > 0]
+        movable = [n for n in list(full.names)[1:]
+                   if full.joints[full.getJointId(n)].nv > 0]
         joints = list(joints) if joints else movable
         if len(set(joints)) != len(joints):
             raise ModelError(f"joints lists a name twice: {joints}")
         unknown = [j for j in joints if j not in movable]
         if unknown:
-            raise ModelError(f"joint(s) {unknown} not in the URDF; its movable joints are {movable}")
+            raise ModelError(
+                f"joint(s) {unknown} not in the URDF; its movable joints are {movable}")
         for j in joints:
             jm = full.joints[full.getJointId(j)]
             if jm.nq != 1 or jm.nv != 1:
@@ -78,7 +80,8 @@ class RobotModel:
             lo, hi = full.lowerPositionLimit[idx], full.upperPositionLimit[idx]
             q_lock[idx] = np.clip(locked_positions.get(jname, 0.0), lo, hi)
         self.locked_positions = {
-            n: float(q_lock[full.joints[full.getJointId(n)].idx_q]) for n in movable if n not in joints
+            n: float(q_lock[full.joints[full.getJointId(n)].idx_q])
+            for n in movable if n not in joints
         }
         self.model = pin.buildReducedModel(full, lock_ids, q_lock) if lock_ids else full
         self.model.gravity.linear = np.array([0.0, 0.0, -GRAVITY])
@@ -108,14 +111,15 @@ class RobotModel:
     def from_builtin(cls, robot: str, joints: Sequence[str] | None = None, **kw) -> RobotModel:
         """Build a built-in robot (``iiwa``, ``panda``, ``xarm6``, ``pendulum``)."""
         if robot not in BUILTIN_ROBOTS:
-            raise ModelError(f"unknown robot {robot!r}; built-in robots are {sorted(BUILTIN_ROBOTS)}")
+            raise ModelError(
+                f"unknown robot {robot!r}; built-in robots are {sorted(BUILTIN_ROBOTS)}")
         joints = joints or BUILTIN_ROBOTS[robot].joints
         return cls.from_urdf_path(builtin_urdf_path(robot), joints, name=robot, **kw)
 
     @classmethod
     def load(cls, robot_description: str = "", urdf_path: str = "", robot: str = "",
              joints: Sequence[str] | None = None) -> RobotModel:
-        """The ROS precedence: ``robot_description`` (URDF text), else ``urdf_path``, else ``robot``."""
+        """ROS precedence: ``robot_description`` (URDF text), else ``urdf_path``, else ``robot``."""
         if robot_description.strip():
             return cls(robot_description, joints)
         if urdf_path:
@@ -134,14 +138,14 @@ class RobotModel:
         other.__dict__.update(self.__dict__)
         other.model = pin.Model(self.model)
         for i in range(1, other.model.njoints):
-            I = other.model.inertias[i]
+            body = other.model.inertias[i]
             other.model.inertias[i] = pin.Inertia(
-                I.mass * mismatch.mass_scale, I.lever, I.inertia * mismatch.mass_scale)
+                body.mass * mismatch.mass_scale, body.lever, body.inertia * mismatch.mass_scale)
         if mismatch.payload_mass > 0:
             jid = self.parent_joint_of(mismatch.payload_link)
-            I = other.model.inertias[jid]
-            other.model.inertias[jid] = I + pin.Inertia(
-                mismatch.payload_mass, I.lever, np.zeros((3, 3)))
+            body = other.model.inertias[jid]
+            other.model.inertias[jid] = body + pin.Inertia(
+                mismatch.payload_mass, body.lever, np.zeros((3, 3)))
         other.data = other.model.createData()
         return other
 

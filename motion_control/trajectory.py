@@ -190,7 +190,7 @@ class Reference:
 
     def start(self, joint_names: Sequence[str], points: Sequence[Point], start_time: float,
               now: float) -> JointTrajectory:
-        """Accept a trajectory (validated whole; on error nothing changes) from the reference now."""
+        """Accept a trajectory from the reference at ``now``; on error nothing changes."""
         q, v, a = self.sample(now)
         names = list(joint_names)
         idx = [self.joint_names.index(j) for j in names if j in self.joint_names]

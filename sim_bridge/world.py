@@ -100,8 +100,11 @@ class World:
             if cfg.payload_link not in index:
                 raise ValueError(f"payload_link {cfg.payload_link!r} is not a link of the robot")
             li = index[cfg.payload_link]
-            mass = p.getDynamicsInfo(self.body, li, physicsClientId=c)[0]
-            p.changeDynamics(self.body, li, mass=mass + cfg.payload_mass, physicsClientId=c)
+            info = p.getDynamicsInfo(self.body, li, physicsClientId=c)
+            # A point mass at the link's centre of mass: the rotational inertia about the CoM is
+            # unchanged (pybullet would otherwise recompute it from the collision shape).
+            p.changeDynamics(self.body, li, mass=info[0] + cfg.payload_mass,
+                             localInertiaDiagonal=info[2], physicsClientId=c)
         self.viscous = _per_joint("viscous_friction", cfg.viscous_friction, n)
         self.coulomb = _per_joint("coulomb_friction", cfg.coulomb_friction, n)
         self.disturbance = _per_joint("disturbance", cfg.disturbance, n)

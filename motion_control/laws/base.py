@@ -53,6 +53,7 @@ class Integrator:
 
     def __init__(self, limit: np.ndarray) -> None:
         self.limit = limit
+        self._lower = -limit
         self.value = np.zeros_like(limit)
 
     def reset(self) -> None:
@@ -64,9 +65,11 @@ class Integrator:
         A non-finite e or dt is returned into the torque (so the step is refused) but never
         stored: one bad state cannot poison the integrator.
         """
-        v = self.value + e * dt
-        if not math.isfinite(v @ v):
+        v = e * dt
+        v += self.value
+        if not math.isfinite(sum(v.tolist())):
             return v
-        np.clip(v, -self.limit, self.limit, out=v)
+        np.minimum(v, self.limit, out=v)
+        np.maximum(v, self._lower, out=v)
         self.value = v
         return v

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-
 from motion_control.gains import Gains, require_integral
 from motion_control.laws.base import ControlLaw, Integrator, register
 from motion_control.model import RobotModel

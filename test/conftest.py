@@ -1,0 +1,26 @@
+"""Shared fixtures. Every test run keeps DDS on this machine with its own domain id."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+os.environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
+
+from motion_control.model import RobotModel  # noqa: E402
+
+# A configuration of the iiwa away from singularities and joint limits, with real gravity load.
+IIWA_Q0 = np.array([0.0, 0.5, 0.0, -1.0, 0.0, 0.8, 0.0])
+
+
+@pytest.fixture(scope="session")
+def iiwa() -> RobotModel:
+    return RobotModel.from_builtin("iiwa")
+
+
+@pytest.fixture(scope="session")
+def pendulum() -> RobotModel:
+    return RobotModel.from_builtin("pendulum")

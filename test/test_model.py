@@ -1,0 +1,137 @@
+"""The Pinocchio model equals pybullet's plant, and C is the Christoffel factorisation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pybullet as p
+import pytest
+
+from motion_control.errors import ModelError
+from motion_control.model import Mismatch, RobotModel
+from motion_control.robots import builtin_urdf_path
+from sim_bridge.world import World, WorldConfig
+
+TOL = 1e-9
+
+
+def random_states(model, count, seed):
+    rng = np.random.default_rng(seed)
+    for _ in range(count):
+        q = pin.randomConfiguration(model.model)
+        yield q, rng.normal(size=model.n) * 2, rng.normal(size=model.n) * 3
+
+
+@pytest.mark.parametrize("robot", ["iiwa", "panda"])
+def test_model_matches_pybullet_mass_matrix_and_inverse_dynamics(robot):
+    full = RobotModel(RobotModel.from_builtin(robot).urdf)  # every movable joint, as pybullet
+    with World(WorldConfig(str(builtin_urdf_path(robot)), joints=full.joint_names)) as w:
+        assert w.joint_names == full.joint_names
+        for q, v, a in random_states(full, 50, seed=1):
+            M_b = np.array(p.calculateMassMatrix(w.body, q.tolist(), physicsClientId=w.client))
+            tau_b = np.array(p.calculateInverseDynamics(
+                w.body, q.tolist(), v.tolist(), a.tolist(), physicsClientId=w.client))
+            np.testing.assert_allclose(full.mass_matrix(q), M_b, rtol=0, atol=TOL)
+            np.testing.assert_allclose(full.inverse_dynamics(q, v, a), tau_b, rtol=0, atol=TOL)
+
+
+@pytest.mark.parametrize(("robot", "fingers_held", "rtol"),
+                         [("iiwa", False, 0), ("panda", False, 0), ("panda", True, 1e-3)])
+def test_one_pybullet_step_accelerates_as_the_model_says(robot, fingers_held, rtol):
+    """The plant is the model: (q̇₁ − q̇₀)/dt = M⁻¹(τ − h) after one semi-implicit Euler step.
+
+    With every joint torque-controlled the agreement is to rounding. With the panda fingers held
+    by pybullet's position motor (a stiff but compliant constraint) against the reduced model
+    with the fingers rigid, it is to ~1e-5 relative; 1e-3 is asserted.
+    """
+    model = RobotModel.from_builtin(robot)
+    if not fingers_held:
+        model = RobotModel(model.urdf)
+    with World(WorldConfig(str(builtin_urdf_path(robot)), joints=model.joint_names)) as w:
+        rng = np.random.default_rng(2)
+        for q, v, _ in random_states(model, 20, seed=3):
+            tau = rng.normal(size=model.n) * 5
+            w.reset(q, v)
+            w.step(tau)
+            _, v1 = w.true_state()
+            acc = (v1 - v) / w.config.time_step
+            np.testing.assert_allclose(acc, model.forward_dynamics(q, v, tau), rtol=rtol, atol=1e-7)
+
+
+def test_panda_reduced_model_is_the_full_model_with_fingers_locked():
+    panda = RobotModel.from_builtin("panda")
+    assert panda.n == 7 and panda.joint_names == [f"panda_joint{i}" for i in range(1, 8)]
+    assert set(panda.locked_positions) == {"panda_finger_joint1", "panda_finger_joint2"}
+    full = RobotModel(panda.urdf)
+    for q, v, a in random_states(panda, 10, seed=4):
+        qf = np.concatenate([q, [0.0, 0.0]])
+        vf, af = np.concatenate([v, [0, 0]]), np.concatenate([a, [0, 0]])
+        np.testing.assert_allclose(panda.inverse_dynamics(q, v, a),
+                                   full.inverse_dynamics(qf, vf, af)[:7], atol=1e-12)
+
+
+@pytest.mark.parametrize("robot", ["iiwa", "panda"])
+def test_mdot_minus_2c_is_skew_symmetric(robot):
+    """xᵀ(Ṁ − 2C)x = 0, with Ṁ = dM/dt along q̇ by central differences."""
+    model = RobotModel.from_builtin(robot)
+    rng = np.random.default_rng(5)
+    h = 1e-6
+    for q, v, _ in random_states(model, 20, seed=6):
+        M_dot = (model.mass_matrix(q + h * v) - model.mass_matrix(q - h * v)) / (2 * h)
+        N = M_dot - 2 * model.coriolis_matrix(q, v)
+        np.testing.assert_allclose(N + N.T, 0, atol=1e-6)
+        x = rng.normal(size=model.n)
+        assert abs(x @ N @ x) < 1e-6 * (1 + np.abs(M_dot).max())
+        # and C q̇ + g is RNEA's bias: the factorisation is of the true h(q, q̇)
+        np.testing.assert_allclose(model.coriolis_matrix(q, v) @ v + model.gravity(q),
+                                   model.nonlinear_effects(q, v), atol=1e-10)
+
+
+def test_limits_come_from_the_urdf(iiwa):
+    np.testing.assert_array_equal(iiwa.effort_limit, np.full(7, 300.0))
+    np.testing.assert_allclose(iiwa.upper[:2], [2.96705972839, 2.09439510239])
+    np.testing.assert_array_equal(iiwa.velocity_limit, np.full(7, 10.0))
+
+
+def test_joints_select_and_order(iiwa):
+    sub = RobotModel(iiwa.urdf, joints=["lbr_iiwa_joint_2", "lbr_iiwa_joint_1"])
+    assert sub.n == 2 and sub.joint_names == ["lbr_iiwa_joint_1", "lbr_iiwa_joint_2"]
+    assert sub.user_order.tolist() == [1, 0]
+
+
+def test_payload_mismatch_equals_the_plant_payload(iiwa):
+    """A payload added to the model equals pybullet's changeDynamics payload (same point)."""
+    heavy = iiwa.with_mismatch(Mismatch(payload_mass=2.0, payload_link="lbr_iiwa_link_7"))
+    cfg = WorldConfig(str(builtin_urdf_path("iiwa")), payload_mass=2.0,
+                      payload_link="lbr_iiwa_link_7")
+    with World(cfg) as w:
+        for q, v, a in random_states(iiwa, 10, seed=7):
+            tau_b = p.calculateInverseDynamics(w.body, q.tolist(), v.tolist(), a.tolist(),
+                                               physicsClientId=w.client)
+            np.testing.assert_allclose(heavy.inverse_dynamics(q, v, a), tau_b, atol=1e-9)
+            assert not np.allclose(iiwa.inverse_dynamics(q, v, a), tau_b, atol=1e-3)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"robot": "ur5"}, "unknown robot 'ur5'"),
+        ({"robot": "iiwa", "joints": ["lbr_iiwa_joint_9"]}, "not in the URDF"),
+        ({"robot": "iiwa", "joints": ["lbr_iiwa_joint_1", "lbr_iiwa_joint_1"]}, "twice"),
+        ({"urdf_path": "/nonexistent/robot.urdf"}, "does not exist"),
+        ({"robot_description": "<robot name='x'><link"}, "cannot parse the URDF"),
+        ({}, "no model given"),
+    ],
+)
+def test_model_refusals_name_the_problem(kwargs, message):
+    with pytest.raises(ModelError, match=message):
+        RobotModel.load(**kwargs)
+
+
+def test_unknown_frame_and_bad_mismatch_are_refused(iiwa):
+    with pytest.raises(ModelError, match="frame 'tool0' is not in the model"):
+        iiwa.frame_placement(np.zeros(7), "tool0")
+    with pytest.raises(ModelError, match="mass_scale must be a positive"):
+        iiwa.with_mismatch(Mismatch(mass_scale=-1))
+    with pytest.raises(ModelError, match="link 'gripper' is not a frame"):
+        iiwa.with_mismatch(Mismatch(payload_mass=1, payload_link="gripper"))

@@ -135,3 +135,39 @@ def test_unknown_frame_and_bad_mismatch_are_refused(iiwa):
         iiwa.with_mismatch(Mismatch(mass_scale=-1))
     with pytest.raises(ModelError, match="link 'gripper' is not a frame"):
         iiwa.with_mismatch(Mismatch(payload_mass=1, payload_link="gripper"))
+
+
+def christoffel_coriolis(model, q, v, h=1e-6):
+    """C_ij = Σ_k ½(∂M_ij/∂q_k + ∂M_ik/∂q_j − ∂M_jk/∂q_i) q̇_k, from finite differences of M."""
+    n = model.n
+    dM = np.empty((n, n, n))  # dM[k] = ∂M/∂q_k
+    for k in range(n):
+        dq = np.zeros(n)
+        dq[k] = h
+        dM[k] = (model.mass_matrix(q + dq) - model.mass_matrix(q - dq)) / (2 * h)
+    gamma = 0.5 * (np.transpose(dM, (1, 2, 0)) + np.transpose(dM, (1, 0, 2)) - dM)  # Γ_ijk
+    return gamma @ v
+
+
+@pytest.mark.parametrize("robot", ["iiwa", "panda"])
+def test_coriolis_matrix_is_the_christoffel_one(robot):
+    model = RobotModel.from_builtin(robot)
+    for q, v, _ in random_states(model, 5, seed=8):
+        np.testing.assert_allclose(model.coriolis_matrix(q, v), christoffel_coriolis(model, q, v),
+                                   atol=1e-6)
+
+
+def test_pd_plus_torque_uses_the_christoffel_coriolis_matrix(iiwa):
+    """τ = K_p e + K_v ė + M(q)q̈_d + C(q, q̇)q̇_d + g(q) with C from M's derivatives (not Cᵀ)."""
+    from motion_control.gains import make_gains
+    from motion_control.laws import make_law
+
+    g = make_gains(7, kp=50.0, kv=9.0)
+    law = make_law("pd_plus", iiwa, g)
+    rng = np.random.default_rng(9)
+    for q, v, a_d in random_states(iiwa, 5, seed=10):
+        q_d, v_d = q + rng.normal(size=7) * 0.1, rng.normal(size=7) * 2
+        C = christoffel_coriolis(iiwa, q, v)
+        expected = (g.kp * (q_d - q) + g.kv * (v_d - v) + iiwa.mass_matrix(q) @ a_d + C @ v_d
+                    + iiwa.gravity(q))
+        np.testing.assert_allclose(law.torque(q, v, q_d, v_d, a_d, 0.001), expected, atol=1e-5)

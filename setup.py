@@ -21,9 +21,11 @@ setup(
     maintainer_email="motion-control@example.com",
     description="Classic robot-arm motion-control laws as a ROS 2 torque controller.",
     license="Apache-2.0",
-    tests_require=["pytest"],
     entry_points={
         "console_scripts": [
+            "controller = motion_control.node:main",
+            "sim = sim_bridge.node:main",
+            "send_trajectory = motion_control.cli.send_trajectory:main",
             "demo = motion_control.cli.demo:main",
         ],
     },

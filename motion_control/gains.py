@@ -82,15 +82,15 @@ def make_gains(
     replace ``kp`` and ``kv``. K_p and K_v must be positive definite; K_i ≥ 0 (the laws that
     integrate require it positive, see ``require_integral``); integral_limit > 0 (inf: none).
     """
+    # Every gain given is checked, also those the ω, ζ form replaces: nothing invalid is kept.
+    kp_v = positive("kp", per_joint("kp", kp, n), "K_p")
+    kv_v = positive("kv", per_joint("kv", kv, n), "K_v")
+    zeta = positive("damping_ratio", per_joint("damping_ratio", damping_ratio, n), "ζ")
     if natural_frequency is not None and np.size(natural_frequency) and np.any(
             np.asarray(natural_frequency, dtype=float) != 0):
         omega = positive("natural_frequency", per_joint("natural_frequency", natural_frequency, n),
                          "ω")
-        zeta = positive("damping_ratio", per_joint("damping_ratio", damping_ratio, n), "ζ")
         kp_v, kv_v = from_natural_frequency(omega, zeta)
-    else:
-        kp_v = positive("kp", per_joint("kp", kp, n), "K_p")
-        kv_v = positive("kv", per_joint("kv", kv, n), "K_v")
     ki_v = per_joint("ki", ki, n)
     bad = np.flatnonzero(ki_v < 0)
     if bad.size:

@@ -166,6 +166,11 @@ class World:
         self.time = (self.steps + 1) * self.config.time_step
         self.steps += 1
 
+    def idle_step(self) -> None:
+        """Let one time step pass with the joints held still (brakes engaged)."""
+        self.steps += 1
+        self.time = self.steps * self.config.time_step
+
     def close(self) -> None:
         """Disconnect the pybullet client."""
         if self.client is not None and p.isConnected(self.client):

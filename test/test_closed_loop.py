@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import IIWA_Q0
 
 from motion_control.gains import make_gains
 from motion_control.laws import make_law
@@ -18,6 +17,8 @@ from motion_control.robots import builtin_urdf_path
 from motion_control.trajectory import Point, Reference
 from sim_bridge.closed_loop import constant, run, sinusoid
 from sim_bridge.world import World, WorldConfig
+
+from conftest import IIWA_Q0
 
 AMPLITUDE = np.array([0.3, 0.2, 0.3, 0.25, 0.4, 0.4, 0.5])
 MOVING = sinusoid(IIWA_Q0, AMPLITUDE, 0.5)  # 0.5 Hz, up to 0.5 rad: a brisk, smooth motion

@@ -1,0 +1,26 @@
+# motion_control parameters for the KUKA iiwa (pybullet_data kuka_iiwa/model.urdf).
+# Load with: --ros-args --params-file config/iiwa.yaml; -p after it overrides any value.
+/**:
+  ros__parameters:
+    robot: iiwa
+    joints: [lbr_iiwa_joint_1, lbr_iiwa_joint_2, lbr_iiwa_joint_3, lbr_iiwa_joint_4,
+             lbr_iiwa_joint_5, lbr_iiwa_joint_6, lbr_iiwa_joint_7]
+    initial_positions: [0.0, 0.5, 0.0, -1.0, 0.0, 0.8, 0.0]
+
+    # motion_controller (the sim ignores these)
+    use_sim_time: true
+    controller: inverse_dynamics
+    # Model-free laws: K_p = ω² M_ii, K_v = 2ω M_ii at the initial pose, ω = 20 rad/s.
+    # (The iiwa wrist's inertia is ~1e-3 kg m²: one kv for all joints would be unstable there.)
+    kp: [626.7, 1124.2, 165.6, 214.7, 5.1, 3.5, 0.4]
+    kv: [62.67, 112.42, 16.56, 21.47, 0.51, 0.35, 0.04]
+    # N m/(rad s) for pid; for pid_inverse_dynamics 1/s³ (must stay < K_p K_v = 2ζω³ = 16000).
+    ki: [3760.0, 6744.9, 993.3, 1288.2, 30.3, 21.0, 2.4]
+    integral_limit: 0.5
+    # Inverse-dynamics family: K_p = ω², K_v = 2ζω.
+    natural_frequency: 20.0
+    damping_ratio: 1.0
+    state_timeout: 0.1
+    stale_command: zero
+
+    # sim_bridge: mode (lockstep), time_step (0.001) and injections keep their defaults.

@@ -1,0 +1,280 @@
+"""motion_controller: one effort command per /joint_states message. Wiring only; the law,
+the reference and the checks live in ControlLoop, Reference and settings.build."""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterUninitializedException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import JointTrajectory
+
+from motion_control import settings
+from motion_control.errors import MotionControlError, StateError
+from motion_control.loop import ControlLoop
+from motion_control.messages import stamp_to_sec, trajectory_points
+from motion_control.model import RobotModel
+from motion_control.robots import BUILTIN_ROBOTS
+from motion_control.ros_run import Throttle
+from motion_control.trajectory import Reference
+
+THROTTLE = 1.0  # s between repeats of one log line about bad input
+MAX_DT = 0.1  # s; a longer gap between states does not feed the integrator
+
+
+class ControllerNode(Node):
+    """The motion_controller node."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__("motion_controller", **kwargs)
+        self._bad_input = Throttle(self.get_logger(), THROTTLE)
+        ro = ParameterDescriptor(read_only=True)
+        self.declare_parameter("robot_description", "", ro)
+        self.declare_parameter("urdf_path", "", ro)
+        self.declare_parameter("robot", "iiwa", ro)
+        self.declare_parameter("joints", Parameter.Type.STRING_ARRAY, ro)
+        self.declare_parameter("state_timeout", 0.1)
+        for key, default in settings.DEFAULTS.items():
+            typed = isinstance(default, str | bool)
+            self.declare_parameter(key, default,
+                                   ParameterDescriptor(dynamic_typing=not typed))
+        try:
+            joints = list(self.get_parameter("joints").value)
+        except ParameterUninitializedException:
+            joints = []
+        robot = self.get_parameter("robot").value
+        if not joints and robot in BUILTIN_ROBOTS:
+            joints = list(BUILTIN_ROBOTS[robot].joints)
+        self.model = RobotModel.load(self.get_parameter("robot_description").value,
+                                     self.get_parameter("urdf_path").value, robot, joints)
+        self._values = {k: self.get_parameter(k).value for k in settings.DEFAULTS}
+        built = settings.build(self.model, self._values)
+        self.loop = ControlLoop(built.law, built.effort_limit)
+        self._stale_command = built.stale_command
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        n = self.model.n
+        self.joint_names = [self.model.joint_names[i] for i in self.model.user_order]
+        self._out = self.model.user_order  # model order -> command (``joints``) order
+        self.reference: Reference | None = None
+        self._index: dict[tuple[str, ...], np.ndarray] = {}
+        self._t_prev: float | None = None
+        self._t_last = 0.0
+        self._q_last = np.zeros(n)
+        self._last_valid_wall: float | None = None
+        self.stale = False
+        self.stats = {"states": 0, "states_rejected": 0, "trajectories": 0,
+                      "trajectories_rejected": 0, "commands": 0, "safe_commands": 0}
+        self._compute_us: deque[float] = deque(maxlen=5000)
+        self._period_us: deque[float] = deque(maxlen=5000)
+        self._t_wall_prev: float | None = None
+
+        self._cmd_pub = self.create_publisher(Float64MultiArray, "/effort_controller/commands", 10)
+        self._ref_pub = self.create_publisher(JointState, "~/reference", 10)
+        self._err_pub = self.create_publisher(JointState, "~/error", 10)
+        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_subscription(JointState, "/joint_states", self._on_state, 10)
+        self.create_subscription(JointTrajectory, "~/joint_trajectory", self._on_trajectory, 10)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(0.02, self._watchdog, clock=steady)
+        self.create_timer(1.0, self._publish_diagnostics, clock=steady)
+        self._cmd = Float64MultiArray()
+        self._ref_msg = JointState(name=self.joint_names)
+        self._err_msg = JointState(name=self.joint_names)
+        self.get_logger().info(
+            f"{self.model.name}: {n} joints {self.joint_names}, law {built.law.name}, "
+            f"effort limits {np.round(built.effort_limit, 3).tolist()}")
+
+    # ------------------------------------------------------------------ parameters
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        changes = {p.name: p.value for p in params if p.name in settings.DEFAULTS}
+        for p in params:
+            if p.name == "state_timeout" and not (
+                    isinstance(p.value, float) and np.isfinite(p.value) and p.value > 0):
+                return SetParametersResult(successful=False,
+                                           reason=f"state_timeout must be a positive float, "
+                                                  f"got {p.value!r}")
+        if not changes:
+            return SetParametersResult(successful=True)
+        try:
+            built = settings.build(self.model, {**self._values, **changes})
+        except MotionControlError as exc:
+            self.get_logger().warn(f"refused {changes}: {exc}")
+            return SetParametersResult(successful=False, reason=str(exc))
+        old = self.loop.law.name
+        self._values.update(changes)
+        self.loop.set_law(built.law)  # bumpless: the reference goes on, integrators restart
+        self.loop.set_effort_limit(built.effort_limit)
+        self._stale_command = built.stale_command
+        self.get_logger().info(f"applied {changes}; law {old} -> {built.law.name}")
+        return SetParametersResult(successful=True)
+
+    # ------------------------------------------------------------------ state -> command
+    def _state_vectors(self, msg: JointState) -> tuple[np.ndarray, np.ndarray]:
+        key = tuple(msg.name)
+        idx = self._index.get(key)
+        if idx is None:
+            missing = [j for j in self.model.joint_names if j not in key]
+            if missing:
+                raise StateError(f"/joint_states lacks joints {missing}")
+            if len(set(key)) != len(key):
+                raise StateError("/joint_states names a joint twice")
+            idx = np.array([key.index(j) for j in self.model.joint_names])
+            if len(self._index) > 64:
+                self._index.clear()
+            self._index[key] = idx
+        if len(msg.position) != len(key) or len(msg.velocity) != len(key):
+            raise StateError(f"/joint_states has {len(key)} names, {len(msg.position)} "
+                             f"positions, {len(msg.velocity)} velocities; they must agree")
+        return (np.frombuffer(msg.position, dtype=float)[idx],
+                np.frombuffer(msg.velocity, dtype=float)[idx])
+
+    def _on_state(self, msg: JointState) -> None:
+        t0 = time.perf_counter()
+        try:
+            q, v = self._state_vectors(msg)
+            t = stamp_to_sec(msg.header.stamp)
+            if self.reference is None:
+                self._begin(q, "first state")
+            elif self.stale:
+                self._begin(q, "states are back")
+            elif self._t_prev is not None and t < self._t_prev:
+                self._begin(q, f"time went back ({self._t_prev:.3f} s -> {t:.3f} s)")
+            dt = 0.0 if self._t_prev is None else min(t - self._t_prev, MAX_DT)
+            q_d, v_d, a_d = self.reference.sample(t)
+            tau = self.loop.step(q, v, q_d, v_d, a_d, dt)
+        except StateError as exc:
+            self.stats["states_rejected"] += 1
+            self._bad_input.warn(f"state rejected, no command: {exc}")
+            return
+        self._cmd.data = tau[self._out].tolist()
+        self._cmd_pub.publish(self._cmd)
+        t1 = time.perf_counter()
+        self._compute_us.append((t1 - t0) * 1e6)
+        if self._t_wall_prev is not None:
+            self._period_us.append((t0 - self._t_wall_prev) * 1e6)
+        self._t_wall_prev = t0
+        self._t_prev = self._t_last = t
+        self._q_last = q
+        self._last_valid_wall = t1
+        self.stats["states"] += 1
+        self.stats["commands"] += 1
+        self._publish_reference(msg.header.stamp, q, v, q_d, v_d, tau)
+
+    def _begin(self, q: np.ndarray, why: str) -> None:
+        """(Re)start: hold the measured position, integrators at zero."""
+        if self.reference is None:
+            self.reference = Reference(self.model.joint_names, q)
+        else:
+            self.reference.hold_at(q)
+        self.loop.law.reset()
+        self._t_prev = None
+        if self.stale:
+            self.stale = False
+        self.get_logger().info(f"{why}: holding q = {np.round(q[self._out], 4).tolist()}")
+
+    def _publish_reference(self, stamp, q, v, q_d, v_d, tau) -> None:
+        o = self._out
+        r, e = self._ref_msg, self._err_msg
+        r.header.stamp = e.header.stamp = stamp
+        r.position, r.velocity, r.effort = q_d[o].tolist(), v_d[o].tolist(), tau[o].tolist()
+        e.position, e.velocity = (q_d - q)[o].tolist(), (v_d - v)[o].tolist()
+        self._ref_pub.publish(r)
+        self._err_pub.publish(e)
+
+    # ------------------------------------------------------------------ trajectories
+    def _on_trajectory(self, msg: JointTrajectory) -> None:
+        if self.reference is None:
+            self._reject_trajectory("no /joint_states received yet")
+            return
+        now = self._t_last
+        stamp = stamp_to_sec(msg.header.stamp)
+        start = now if stamp == 0.0 else stamp
+        try:
+            traj = self.reference.start(msg.joint_names, trajectory_points(msg), start, now)
+        except MotionControlError as exc:
+            self._reject_trajectory(str(exc))
+            return
+        self.stats["trajectories"] += 1
+        self.get_logger().info(
+            f"trajectory accepted: {len(msg.points)} points for {len(traj.indices)} joints, "
+            f"{traj.fields} segments, until t = {traj.end_time:.3f} s")
+
+    def _reject_trajectory(self, why: str) -> None:
+        self.stats["trajectories_rejected"] += 1
+        self._bad_input.warn(f"trajectory rejected, current motion continues: {why}")
+
+    # ------------------------------------------------------------------ watchdog, diagnostics
+    def _state_timeout(self) -> float:
+        return float(self.get_parameter("state_timeout").value)
+
+    def _watchdog(self) -> None:
+        if self._last_valid_wall is None:
+            return
+        age = time.perf_counter() - self._last_valid_wall
+        if age <= self._state_timeout():
+            return
+        if not self.stale:
+            self.stale = True
+            self.get_logger().warn(f"/joint_states stale for {age:.3f} s > state_timeout: "
+                                   f"commanding {self._stale_command} torque")
+        self._cmd.data = self.safe_command().tolist()
+        self._cmd_pub.publish(self._cmd)
+        self.stats["safe_commands"] += 1
+
+    def safe_command(self) -> np.ndarray:
+        """The command while stale, in ``joints`` order: zero, or g(q_last) clamped."""
+        if self._stale_command == "gravity":
+            g = self.model.gravity(self._q_last)
+            return np.clip(g, self.loop.lower, self.loop.upper)[self._out]
+        return np.zeros(self.model.n)
+
+    def diagnostics(self) -> DiagnosticStatus:
+        """The control loop's health as one DiagnosticStatus."""
+        st = DiagnosticStatus(name="motion_controller: control loop",
+                              hardware_id=self.model.name)
+        waiting = self._last_valid_wall is None
+        st.level = DiagnosticStatus.WARN if (self.stale or waiting) else DiagnosticStatus.OK
+        st.message = ("waiting for /joint_states" if waiting else
+                      "stale /joint_states: safe command" if self.stale else "running")
+
+        def pct(values, p):
+            return f"{np.percentile(values, p):.1f}" if values else "nan"
+
+        c, pr = list(self._compute_us), list(self._period_us)
+        kv = {
+            "law": self.loop.law.name,
+            "watchdog": "stale" if self.stale else "ok",
+            "saturations": str(self.loop.saturations),
+            "compute_us_median": pct(c, 50), "compute_us_p99": pct(c, 99),
+            "compute_us_max": f"{max(c):.1f}" if c else "nan",
+            "period_us_median": pct(pr, 50), "period_us_p99": pct(pr, 99),
+            "period_us_max": f"{max(pr):.1f}" if pr else "nan",
+            **{k: str(v) for k, v in self.stats.items()},
+        }
+        st.values = [KeyValue(key=k, value=v) for k, v in kv.items()]
+        return st
+
+    def _publish_diagnostics(self) -> None:
+        msg = DiagnosticArray(status=[self.diagnostics()])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._diag_pub.publish(msg)
+
+
+def main(args: list[str] | None = None) -> int:
+    """``controller`` executable."""
+    from motion_control.ros_run import run
+
+    return run([ControllerNode], args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

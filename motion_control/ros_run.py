@@ -1,0 +1,81 @@
+"""Running rclpy nodes as good citizens: --ros-args honoured, clean exit on SIGINT/SIGTERM."""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable, Sequence
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+
+SPIN_TIMEOUT = 0.1  # s. EventsExecutor here needs a timeout to hear other processes.
+
+
+def make_executor(kind: str = "events"):
+    """``events`` (rclpy.experimental.EventsExecutor: ~11 µs per callback) or ``single``."""
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor()
+    if kind == "single":
+        return rclpy.executors.SingleThreadedExecutor()
+    raise ValueError(f"executor must be 'events' or 'single', got {kind!r}")
+
+
+def run(factories: Sequence[Callable[[], Node]], args: Sequence[str] | None = None,
+        executor: str = "events") -> int:
+    """Init rclpy with ``args`` (sys.argv: --ros-args), build nodes, spin until shut down."""
+    rclpy.init(args=list(sys.argv if args is None else args))
+    nodes: list[Node] = []
+    code = 0
+    try:
+        ex = make_executor(executor)
+        for f in factories:
+            nodes.append(f())
+            ex.add_node(nodes[-1])
+        while rclpy.ok():
+            ex.spin_once(timeout_sec=SPIN_TIMEOUT)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception as exc:  # noqa: BLE001 - one clear line, no traceback
+        if nodes and not rclpy.ok():
+            pass  # the experimental EventsExecutor can raise while SIGINT shuts it down
+        else:
+            name = nodes[-1].get_name() if nodes else "node"
+            print(f"[{name}] fatal: {type(exc).__name__}: {exc}", file=sys.stderr)
+            code = 1
+    finally:
+        for n in nodes:
+            n.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+class Throttle:
+    """Log a repeated kind of bad input at most once per ``period`` s, each kind on its own.
+
+    The kind is the message with its numbers removed, so "joint index 3" and "joint index 5"
+    are one kind but "non-finite position" and "lacks joints" are two (rclpy's own throttle
+    is per call site and would hide the second).
+    """
+
+    def __init__(self, logger, period: float = 1.0) -> None:
+        self.logger = logger
+        self.period = period
+        self._last: dict[str, float] = {}
+        self.suppressed = 0
+
+    def warn(self, message: str) -> None:
+        import re
+        import time
+
+        kind = re.sub(r"[-+0-9.e]+|\[.*?\]|'.*?'", "#", message)[:120]
+        now = time.monotonic()
+        if now - self._last.get(kind, -1e9) < self.period:
+            self.suppressed += 1
+            return
+        if len(self._last) > 256:
+            self._last.clear()
+        self._last[kind] = now
+        self.logger.warning(message)

@@ -1,0 +1,352 @@
+"""sim and controller as real processes over DDS, checked by a probe node in this process."""
+
+from __future__ import annotations
+
+import math
+import signal
+
+import numpy as np
+import pytest
+from builtin_interfaces.msg import Duration
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from motion_control.gains import make_gains
+from motion_control.laws import JOINT_LAWS, make_law
+from motion_control.model import RobotModel
+
+from ros_helpers import CONFIG, Probe, Proc, fresh_domain
+
+pytestmark = pytest.mark.timeout(180)
+
+IIWA = CONFIG / "iiwa.yaml"
+JOINTS = [f"lbr_iiwa_joint_{i}" for i in range(1, 8)]
+Q0 = np.array([0.0, 0.5, 0.0, -1.0, 0.0, 0.8, 0.0])
+
+
+def stamp(msg) -> float:
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
+class System:
+    """sim + controller processes and a probe that records what they publish."""
+
+    def __init__(self, tmp_path, sim_args=(), ctl_args=(), start=True):
+        self.domain = fresh_domain()
+        self.tmp = tmp_path
+        self.probe = Probe(self.domain)
+        self.procs: list[Proc] = []
+        n = self.probe.node
+        self.states: list[JointState] = []
+        self.commands: list[list[float]] = []
+        self.non_finite_commands = 0  # published by the nodes (not the probe's own bad input)
+        self.own_bad: set[str] = set()
+        self.references: list[JointState] = []
+        self.diagnostics: list[dict[str, str]] = []
+        self.state_sent_ns: list[int] = []  # the sim's publish (source) time of each state
+        n.create_subscription(JointState, "/joint_states", self._on_state, 100)
+        n.create_subscription(Float64MultiArray, "/effort_controller/commands", self._on_cmd, 100)
+        n.create_subscription(JointState, "/motion_controller/reference",
+                              lambda m: self._keep(self.references, m), 100)
+        n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
+        self.traj_pub = n.create_publisher(JointTrajectory, "/motion_controller/joint_trajectory",
+                                           10)
+        self.param_client = n.create_client(SetParameters, "/motion_controller/set_parameters")
+        if start:
+            self.start_sim(*sim_args)
+            self.start_controller(*ctl_args)
+
+    def _keep(self, store, msg, limit=20000):
+        store.append(msg)
+        if len(store) > limit:
+            del store[: limit // 2]
+
+    def _on_state(self, msg, info):
+        self._keep(self.states, msg)
+        self._keep(self.state_sent_ns, info["source_timestamp"])
+
+    def _on_cmd(self, msg):
+        data = list(msg.data)
+        if not all(math.isfinite(x) for x in data) and repr(data) not in self.own_bad:
+            self.non_finite_commands += 1
+        self._keep(self.commands, data)
+
+    def _on_diag(self, msg):
+        for st in msg.status:
+            if st.name.startswith("motion_controller"):
+                self.diagnostics.append({kv.key: kv.value for kv in st.values})
+
+    def start_sim(self, *args):
+        p = Proc("sim", ["--ros-args", "--params-file", str(IIWA), *args], self.domain, self.tmp)
+        self.procs.append(p)
+        return p
+
+    def start_controller(self, *args):
+        p = Proc("controller", ["--ros-args", "--params-file", str(IIWA), *args], self.domain,
+                 self.tmp)
+        self.procs.append(p)
+        return p
+
+    def sim_time(self) -> float:
+        return stamp(self.states[-1]) if self.states else -1.0
+
+    def wait_sim_time(self, t: float, timeout: float = 60.0):
+        self.probe.wait_for(lambda: self.sim_time() >= t, timeout, f"sim time {t} s")
+
+    def q(self) -> np.ndarray:
+        s = self.states[-1]
+        return np.array([s.position[list(s.name).index(j)] for j in JOINTS])
+
+    def send(self, positions, times, velocities=None, joints=JOINTS):
+        msg = JointTrajectory(joint_names=list(joints))
+        for i, (p, t) in enumerate(zip(positions, times, strict=True)):
+            pt = JointTrajectoryPoint(positions=[float(x) for x in p],
+                                      time_from_start=Duration(sec=int(t),
+                                                               nanosec=int((t % 1) * 1e9)))
+            if velocities is not None:
+                pt.velocities = [float(x) for x in velocities[i]]
+            msg.points.append(pt)
+        self.probe.wait_for(lambda: self.traj_pub.get_subscription_count() > 0, 20,
+                            "the controller's trajectory subscription")
+        self.traj_pub.publish(msg)
+
+    def set_params(self, **values):
+        req = SetParameters.Request()
+        for k, v in values.items():
+            req.parameters.append(ParameterMsg(name=k, value=parameter_value(v)))
+        return self.probe.call(self.param_client, req).results
+
+    def latest_diag(self) -> dict[str, str]:
+        return self.diagnostics[-1] if self.diagnostics else {}
+
+    def close(self):
+        codes = {}
+        for p in reversed(self.procs):
+            codes[p.log.name] = (p.stop(), p.output())
+        self.probe.close()
+        return codes
+
+
+def parameter_value(v) -> ParameterValue:
+    if isinstance(v, bool):
+        return ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=v)
+    if isinstance(v, str):
+        return ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=v)
+    if isinstance(v, int):
+        return ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=v)
+    if isinstance(v, float):
+        return ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=v)
+    return ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY,
+                          double_array_value=[float(x) for x in v])
+
+
+@pytest.fixture
+def system(tmp_path, request):
+    marker = request.node.get_closest_marker("system_args")
+    kwargs = marker.kwargs if marker else {}
+    s = System(tmp_path, **kwargs)
+    yield s
+    for name, (code, out) in s.close().items():
+        assert "Traceback" not in out, f"{name}:\n{out}"
+        assert code in (0, -signal.SIGKILL), f"{name} exited {code}:\n{out}"  # -9: killed here
+
+
+# --------------------------------------------------------------------------- tracking
+def test_arm_reaches_and_tracks_a_trajectory(system):
+    system.wait_sim_time(0.2)
+    np.testing.assert_allclose(system.q(), Q0, atol=1e-3)  # holds the start before a trajectory
+    goal = Q0 + np.array([0.3, -0.2, 0.3, 0.3, -0.3, 0.3, 0.5])
+    t0 = system.sim_time()
+    system.send([(Q0 + goal) / 2, goal], [1.0, 2.0])
+    system.wait_sim_time(t0 + 2.8)
+    np.testing.assert_allclose(system.q(), goal, atol=1e-3)
+    moving = [r for r in system.references if t0 < stamp(r) < t0 + 2.0]
+    assert len(moving) > 500
+    q_by_stamp = {stamp(s): s for s in system.states[-5000:]}
+    errs = [np.abs(np.array(r.position) - np.array(q_by_stamp[stamp(r)].position[:7])).max()
+            for r in moving if stamp(r) in q_by_stamp]
+    assert len(errs) > 300 and max(errs) < 0.01  # computed torque tracks within 10 mrad
+    assert system.non_finite_commands == 0
+
+
+# --------------------------------------------------------------------------- parameters
+def expected_torque(model, law_name, values, state: JointState, ref: JointState):
+    g = make_gains(7, kp=values["kp"], kv=values["kv"], ki=values["ki"],
+                   natural_frequency=values["natural_frequency"]
+                   if "inverse_dynamics" in law_name else None, integral_limit=0.5)
+    law = make_law(law_name, model, g)
+    names = list(state.name)
+    q = np.array([state.position[names.index(j)] for j in JOINTS])
+    v = np.array([state.velocity[names.index(j)] for j in JOINTS])
+    return law.torque(q, v, np.array(ref.position), np.array(ref.velocity), np.zeros(7), 0.0)
+
+
+def test_every_law_switches_through_set_parameters_and_takes_effect(system):
+    import yaml
+
+    values = yaml.safe_load(IIWA.read_text())["/**"]["ros__parameters"]
+    model = RobotModel.from_builtin("iiwa")
+    system.wait_sim_time(0.2)
+    for name in JOINT_LAWS:
+        (res,) = system.set_params(controller=name)
+        assert res.successful, res.reason
+        t_switch = system.sim_time()
+        system.wait_sim_time(t_switch + 0.1)
+        system.probe.wait_for(lambda n=name: system.latest_diag().get("law") == n, 5,
+                              f"diagnostics to report {name}")
+        if name in ("pid", "pid_inverse_dynamics"):
+            continue  # their integral is internal; the refusals below cover their gains
+        states = {stamp(s): s for s in system.states[-300:]}
+        checked = 0
+        for ref in system.references[-50:]:
+            st = states.get(stamp(ref))
+            if st is None or stamp(ref) <= t_switch + 0.01:
+                continue
+            tau = expected_torque(model, name, values, st, ref)
+            np.testing.assert_allclose(ref.effort, tau, atol=1e-9, err_msg=name)
+            checked += 1
+        assert checked > 10, name
+
+
+@pytest.mark.parametrize(
+    ("change", "reason"),
+    [
+        ({"controller": "pdd"}, "unknown controller 'pdd'"),
+        ({"kp": [1.0, 2.0, 3.0]}, "kp has 3 values; give 1 or 7"),
+        ({"kv": [20.0, 20.0, -1.0, 20.0, 20.0, 20.0, 20.0]}, r"kv[2] = -1 is not positive"),
+        ({"kp": float("nan")}, "kp has a non-finite value"),
+        ({"kp": "stiff"}, "kp must be a number or a list"),
+        ({"ki": 20000.0, "controller": "pid_inverse_dynamics"}, "Routh-Hurwitz"),
+        ({"natural_frequency": -3.0}, "natural_frequency[0] = -3 is not positive"),
+        ({"effort_limit": [-1.0] * 7}, "effort_limit must be positive"),
+        ({"state_timeout": -1.0}, "state_timeout must be a positive float"),
+    ],
+)
+def test_bad_parameters_are_refused_with_the_reason_and_tracking_goes_on(system, change,
+                                                                         reason):
+    system.wait_sim_time(0.2)
+    system.probe.wait_for(lambda: "law" in system.latest_diag(), 5, "diagnostics")
+    before = system.latest_diag()["law"]
+    results = system.set_params(**change)  # SetParameters applies each parameter on its own
+    refused = [r for r in results if not r.successful]
+    assert refused and reason in refused[-1].reason, results
+    t = system.sim_time()
+    n_diag = len(system.diagnostics)
+    system.probe.wait_for(lambda: len(system.diagnostics) > n_diag, 5, "new diagnostics")
+    assert system.latest_diag()["law"] == before
+    system.wait_sim_time(t + 0.2)  # the loop goes on
+    np.testing.assert_allclose(system.q(), Q0, atol=1e-3)
+
+
+# --------------------------------------------------------------------------- bad input
+def bad_states():
+    good = {"name": JOINTS, "position": Q0.tolist(), "velocity": [0.0] * 7}
+    yield JointState()
+    yield JointState(**{**good, "position": [math.nan] + Q0.tolist()[1:]})
+    yield JointState(**{**good, "velocity": [0.0] * 6 + [math.inf]})
+    yield JointState(**{**good, "position": Q0.tolist()[:5]})
+    yield JointState(**{**good, "name": ["nobody"] * 7})
+    yield JointState(name=JOINTS + JOINTS[:1], position=Q0.tolist() + [0.0],
+                     velocity=[0.0] * 8)
+    yield JointState(**{**good, "velocity": []})
+    yield JointState(**{**good, "position": [1e308] * 7})
+
+
+def bad_trajectories():
+    def pt(pos, t, **kw):
+        return JointTrajectoryPoint(positions=pos, time_from_start=Duration(sec=t), **kw)
+
+    yield JointTrajectory()
+    yield JointTrajectory(joint_names=JOINTS)
+    yield JointTrajectory(joint_names=["nobody"], points=[pt([0.0], 1)])
+    yield JointTrajectory(joint_names=JOINTS[:1] * 2, points=[pt([0.0, 0.0], 1)])
+    yield JointTrajectory(joint_names=JOINTS, points=[pt([0.0] * 6, 1)])
+    yield JointTrajectory(joint_names=JOINTS, points=[pt([0.0] * 7, 2), pt([0.1] * 7, 1)])
+    yield JointTrajectory(joint_names=JOINTS, points=[pt([0.0] * 7, 1), pt([0.1] * 7, 1)])
+    yield JointTrajectory(joint_names=JOINTS, points=[pt([math.nan] * 7, 1)])
+    yield JointTrajectory(joint_names=JOINTS, points=[pt([0.0] * 7, 1, velocities=[0.0])])
+
+
+def test_bad_messages_on_every_topic_leave_the_nodes_up_and_tracking(system):
+    n = system.probe.node
+    state_pub = n.create_publisher(JointState, "/joint_states", 10)
+    cmd_pub = n.create_publisher(Float64MultiArray, "/effort_controller/commands", 10)
+    system.wait_sim_time(0.2)
+    for _ in range(3):
+        for msg in bad_states():
+            state_pub.publish(msg)
+            system.probe.spin_for(0.01)
+        for msg in bad_trajectories():
+            system.traj_pub.publish(msg)
+            system.probe.spin_for(0.01)
+        for data in ([], [1.0] * 3, [math.nan] * 7, [0.0] * 6 + [math.inf], [1.0] * 70):
+            system.own_bad.add(repr([float(x) for x in data]))
+            cmd_pub.publish(Float64MultiArray(data=data))
+            system.probe.spin_for(0.01)
+    # a 10,000-point trajectory is valid: it is accepted and followed (back to Q0 at the end)
+    huge = JointTrajectory(joint_names=JOINTS)
+    for k in range(1, 10001):
+        t = k * 0.0005
+        huge.points.append(JointTrajectoryPoint(
+            positions=(Q0 + 0.05 * np.sin(np.pi * t / 5.0)).tolist(),
+            time_from_start=Duration(sec=int(t), nanosec=int(round((t % 1) * 1e9)))))
+    system.traj_pub.publish(huge)
+    system.probe.spin_for(0.5)
+    assert all(p.alive() for p in system.procs)
+    t = system.sim_time()
+    goal = Q0 + np.array([0.2, 0.1, -0.2, 0.2, 0.1, -0.1, 0.2])
+    system.send([goal], [1.0])
+    system.wait_sim_time(t + 1.5)
+    np.testing.assert_allclose(system.q(), goal, atol=2e-3)
+    assert system.non_finite_commands == 0
+    assert all(p.alive() for p in system.procs)
+    ctl = system.procs[1].output()
+    for why in ("lacks joints", "non-finite position", "positions, ", "names a joint twice",
+                "unknown joint names", "duplicate joint names", "strictly increasing",
+                "no joint names", "no points"):
+        assert why in ctl, why
+    sim = system.procs[0].output()
+    assert "command rejected, not applied" in sim
+
+
+# --------------------------------------------------------------------------- watchdog
+def test_watchdog_stops_motion_when_states_go_stale_and_resumes(system):
+    system.wait_sim_time(0.3)
+    sim = system.procs[0]
+    sim.stop(signal.SIGKILL)
+    n_cmd = len(system.commands)
+    system.probe.wait_for(lambda: system.latest_diag().get("watchdog") == "stale", 10,
+                          "watchdog to report stale")
+    system.probe.wait_for(lambda: len(system.commands) > n_cmd + 3, 5, "safe commands")
+    assert all(c == [0.0] * 7 for c in system.commands[-3:])  # no motion commanded
+    system.start_sim()
+    system.probe.wait_for(lambda: system.latest_diag().get("watchdog") == "ok", 20,
+                          "watchdog to report ok again")
+    t = system.sim_time()
+    system.wait_sim_time(t + 0.3)
+    np.testing.assert_allclose(system.q(), Q0, atol=1e-3)  # resumed: holds where it is
+    assert "states are back" in system.procs[1].output()
+
+
+# --------------------------------------------------------------------------- realtime
+@pytest.mark.system_args(sim_args=("-p", "mode:=realtime"))
+def test_realtime_mode_runs_at_wall_clock_and_holds(system):
+    system.wait_sim_time(0.1, timeout=30)
+    k = len(system.states)
+    system.probe.spin_for(2.0)
+    # sim seconds per wall second, from the sim's own publish times (the probe may lag)
+    rate = ((system.sim_time() - stamp(system.states[k]))
+            / ((system.state_sent_ns[-1] - system.state_sent_ns[k]) * 1e-9))
+    assert 0.98 < rate < 1.02, rate
+    np.testing.assert_allclose(system.q(), Q0, atol=5e-3)
+    goal = Q0 + 0.2
+    t = system.sim_time()
+    system.send([goal], [1.0])
+    system.wait_sim_time(t + 1.5, timeout=10)
+    np.testing.assert_allclose(system.q(), goal, atol=5e-3)
+    assert system.non_finite_commands == 0

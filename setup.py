@@ -26,6 +26,7 @@ setup(
             "controller = motion_control.node:main",
             "sim = sim_bridge.node:main",
             "send_trajectory = motion_control.cli.send_trajectory:main",
+            "sim_and_controller = motion_control.cli.sim_and_controller:main",
             "demo = motion_control.cli.demo:main",
         ],
     },

@@ -42,6 +42,9 @@ class ControllerNode(Node):
         self.declare_parameter("robot", "iiwa", ro)
         self.declare_parameter("joints", Parameter.Type.STRING_ARRAY, ro)
         self.declare_parameter("state_timeout", 0.1)
+        # ~/reference and ~/error on every N-th command (1: every one), like JTC's
+        # state_publish_rate: monitoring at full rate costs the 1 kHz loop two publishes.
+        self.declare_parameter("monitor_every", 1)
         for key, default in settings.DEFAULTS.items():
             typed = isinstance(default, str | bool)
             self.declare_parameter(key, default,
@@ -71,9 +74,14 @@ class ControllerNode(Node):
         self._q_last = np.zeros(n)
         self._last_valid_wall: float | None = None
         self.stale = False
+        self._monitor_every = int(self.get_parameter("monitor_every").value)
+        if self._monitor_every < 1:
+            raise ValueError(f"monitor_every must be >= 1, got {self._monitor_every}")
+        self._monitor_count = 0
         self.stats = {"states": 0, "states_rejected": 0, "trajectories": 0,
                       "trajectories_rejected": 0, "commands": 0, "safe_commands": 0}
-        self._compute_us: deque[float] = deque(maxlen=5000)
+        self._compute_us: deque[float] = deque(maxlen=5000)  # callback start -> publish call
+        self._publish_us: deque[float] = deque(maxlen=5000)  # the publish call itself
         self._period_us: deque[float] = deque(maxlen=5000)
         self._t_wall_prev: float | None = None
 
@@ -102,6 +110,13 @@ class ControllerNode(Node):
                 return SetParametersResult(successful=False,
                                            reason=f"state_timeout must be a positive float, "
                                                   f"got {p.value!r}")
+            if p.name == "monitor_every":
+                if not (isinstance(p.value, int) and not isinstance(p.value, bool)
+                        and p.value >= 1):
+                    return SetParametersResult(
+                        successful=False, reason=f"monitor_every must be an integer >= 1, "
+                                                 f"got {p.value!r}")
+                self._monitor_every = p.value
         if not changes:
             return SetParametersResult(successful=True)
         try:
@@ -156,9 +171,11 @@ class ControllerNode(Node):
             self._bad_input.warn(f"state rejected, no command: {exc}")
             return
         self._cmd.data = tau[self._out].tolist()
+        t_pub = time.perf_counter()
         self._cmd_pub.publish(self._cmd)
         t1 = time.perf_counter()
-        self._compute_us.append((t1 - t0) * 1e6)
+        self._compute_us.append((t_pub - t0) * 1e6)
+        self._publish_us.append((t1 - t_pub) * 1e6)
         if self._t_wall_prev is not None:
             self._period_us.append((t0 - self._t_wall_prev) * 1e6)
         self._t_wall_prev = t0
@@ -167,7 +184,10 @@ class ControllerNode(Node):
         self._last_valid_wall = t1
         self.stats["states"] += 1
         self.stats["commands"] += 1
-        self._publish_reference(msg.header.stamp, q, v, q_d, v_d, tau)
+        self._monitor_count += 1
+        if self._monitor_count >= self._monitor_every:
+            self._monitor_count = 0
+            self._publish_reference(msg.header.stamp, q, v, q_d, v_d, tau)
 
     def _begin(self, q: np.ndarray, why: str) -> None:
         """(Re)start: hold the measured position, integrators at zero."""
@@ -249,13 +269,14 @@ class ControllerNode(Node):
         def pct(values, p):
             return f"{np.percentile(values, p):.1f}" if values else "nan"
 
-        c, pr = list(self._compute_us), list(self._period_us)
+        c, pr, pu = list(self._compute_us), list(self._period_us), list(self._publish_us)
         kv = {
             "law": self.loop.law.name,
             "watchdog": "stale" if self.stale else "ok",
             "saturations": str(self.loop.saturations),
             "compute_us_median": pct(c, 50), "compute_us_p99": pct(c, 99),
             "compute_us_max": f"{max(c):.1f}" if c else "nan",
+            "publish_us_median": pct(pu, 50),
             "period_us_median": pct(pr, 50), "period_us_p99": pct(pr, 99),
             "period_us_max": f"{max(pr):.1f}" if pr else "nan",
             **{k: str(v) for k, v in self.stats.items()},
@@ -271,9 +292,9 @@ class ControllerNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """``controller`` executable."""
-    from motion_control.ros_run import run
+    from motion_control.ros_run import executor_choice, run
 
-    return run([ControllerNode], args)
+    return run([ControllerNode], args, executor=executor_choice(args))
 
 
 if __name__ == "__main__":

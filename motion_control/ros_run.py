@@ -23,12 +23,23 @@ def make_executor(kind: str = "events"):
     raise ValueError(f"executor must be 'events' or 'single', got {kind!r}")
 
 
+def executor_choice(args: Sequence[str] | None) -> str:
+    """The executor named by ``-p executor:=events|single`` on the command line (default
+    events). It is read before rclpy.init because the executor must exist before the node."""
+    argv = list(sys.argv if args is None else args)
+    for a, b in zip(argv, argv[1:], strict=False):
+        if a in ("-p", "--param") and b.startswith("executor:="):
+            return b.split(":=", 1)[1]
+    return "events"
+
+
 def run(factories: Sequence[Callable[[], Node]], args: Sequence[str] | None = None,
         executor: str = "events") -> int:
     """Init rclpy with ``args`` (sys.argv: --ros-args), build nodes, spin until shut down."""
     rclpy.init(args=list(sys.argv if args is None else args))
     nodes: list[Node] = []
     code = 0
+    ex = None
     try:
         ex = make_executor(executor)
         for f in factories:
@@ -46,8 +57,16 @@ def run(factories: Sequence[Callable[[], Node]], args: Sequence[str] | None = No
             print(f"[{name}] fatal: {type(exc).__name__}: {exc}", file=sys.stderr)
             code = 1
     finally:
+        # Order matters: an EventsExecutor left to the garbage collector at interpreter exit
+        # can deadlock Fast DDS's participant teardown (seen: a sim hung after SIGTERM).
+        if ex is not None:
+            for n in nodes:
+                ex.remove_node(n)
+            ex.shutdown(timeout_sec=1.0)
+            del ex
         for n in nodes:
             n.destroy_node()
+        nodes.clear()
         rclpy.try_shutdown()
     return code
 

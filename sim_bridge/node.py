@@ -9,9 +9,12 @@ first command arrives the joints are held (brakes), as on a real arm.
 
 from __future__ import annotations
 
+import threading
 import time
+from collections import deque
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterUninitializedException
@@ -21,7 +24,6 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from motion_control.messages import sec_to_stamp
 from motion_control.robots import BUILTIN_ROBOTS, builtin_urdf_path, resolve_urdf_path
 from motion_control.ros_run import Throttle
 from sim_bridge.world import CommandError, World, WorldConfig
@@ -84,6 +86,7 @@ class SimNode(Node):
         self.publish_clock = p["publish_clock"]
         w = self.world
         self._state = JointState(name=w.joint_names + list(w.held))
+        self._clock = ClockMsg()
         self._held_q = list(w.held.values())
         self._zeros_held = [0.0] * len(w.held)
         self._last_cmd: np.ndarray | None = None
@@ -92,35 +95,75 @@ class SimNode(Node):
         self._timed_out = False
         self.rejected = 0
         self.late_steps = 0  # realtime: periods stepped late, caught up with the held command
-        self._t_start: float | None = None
+        self.missed = 0  # realtime: steps taken before the answer to the previous state came
+        self.steps_published = 0
+        self._t_state_wall = 0.0
+        self._answered = True
+        self._latency_us: deque[float] = deque(maxlen=20000)
         self._state_pub = self.create_publisher(JointState, "/joint_states", 10)
         self._clock_pub = self.create_publisher(ClockMsg, "/clock", 10)
         self.create_subscription(Float64MultiArray, "/effort_controller/commands",
                                  self._on_command, 10)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._lock = threading.Lock()  # the realtime thread and the command callback
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
         if self.mode == "realtime":
-            self.create_timer(p["time_step"], self._tick_realtime, clock=steady)
+            # A thread sleeping to absolute deadlines: executor timers fire early and
+            # irregularly here, which aliased steps against the replies (seen: 23 % missed).
+            self._thread = threading.Thread(target=self._realtime_loop, daemon=True)
         else:
             self.create_timer(min(0.01, self.lockstep_timeout / 5), self._check_lockstep,
                               clock=steady)
+        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_timer(1.0, self._publish_diagnostics, clock=steady)
         self.get_logger().info(f"{robot if not p['urdf_path'] else urdf}: {w.n} joints "
                                f"{w.joint_names}, {self.mode}, dt = {p['time_step']} s")
         self._publish_state()
+        if self._thread is not None:
+            self._thread.start()
+
+    def _realtime_loop(self) -> None:
+        """Step at absolute deadlines k·time_step; a late period is counted in late_steps."""
+        period = self.world.config.time_step
+        deadline = time.perf_counter() + period
+        while not self._stop.is_set():
+            delay = deadline - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+            elif -delay > period:
+                self.late_steps += 1
+                if -delay > 50 * period:  # far behind (suspended?): resynchronise
+                    deadline = time.perf_counter()
+            with self._lock:
+                if self._stop.is_set():
+                    return
+                self._tick_realtime()
+            deadline += period
 
     def _publish_state(self) -> None:
         w = self.world
-        q, v, tau = w.state()
+        q, v, tau = w.state_lists()
         msg = self._state
-        msg.header.stamp = sec_to_stamp(w.time)
-        msg.position = q.tolist() + self._held_q
-        msg.velocity = v.tolist() + self._zeros_held
-        msg.effort = tau.tolist() + self._zeros_held
+        ns = w.time_ns
+        stamp = msg.header.stamp
+        stamp.sec, stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+        msg.position = q + self._held_q
+        msg.velocity = v + self._zeros_held
+        msg.effort = tau + self._zeros_held
+        self._state_pub.publish(msg)  # first: the controller is waiting for it
+        self._awaiting_since = self._t_state_wall = time.perf_counter()
+        self._answered = False
+        self.steps_published += 1
         if self.publish_clock:
-            self._clock_pub.publish(ClockMsg(clock=msg.header.stamp))
-        self._state_pub.publish(msg)
-        self._awaiting_since = time.perf_counter()
+            self._clock.clock = stamp
+            self._clock_pub.publish(self._clock)
 
     def _on_command(self, msg: Float64MultiArray) -> None:
+        with self._lock:
+            self._command(msg)
+
+    def _command(self, msg: Float64MultiArray) -> None:
         try:
             tau = self.world.check_command(msg.data)
         except CommandError as exc:
@@ -129,12 +172,15 @@ class SimNode(Node):
             return
         self._last_cmd = tau
         self._last_cmd_wall = time.perf_counter()
+        if not self._answered:
+            self._answered = True
+            self._latency_us.append((self._last_cmd_wall - self._t_state_wall) * 1e6)
         if self.mode == "lockstep" and self._awaiting_since is not None:
             self._awaiting_since = None
             if self._timed_out:
                 self._timed_out = False
                 self.get_logger().info("commands are back: lockstep resumes")
-            self.world.step(tau)
+            self.world.step_checked(tau)
             self._publish_state()
 
     def _check_lockstep(self) -> None:
@@ -153,47 +199,56 @@ class SimNode(Node):
         self._publish_state()
 
     def _tick_realtime(self) -> None:
-        """Step as many periods as the wall clock says are due (sim time = wall time)."""
+        """One period: the last command held (zero after command_timeout), one step, state."""
         now = time.perf_counter()
-        if self._t_start is None:
-            self._t_start = now - self.world.time
-        due = int((now - self._t_start) / self.world.config.time_step) - self.world.steps
-        if due <= 0:
-            return
-        if due > 1:
-            self.late_steps += due - 1
-            self.get_logger().warn(f"realtime: {self.late_steps} periods stepped late so far",
-                                   throttle_duration_sec=10.0)
-        fresh = now - self._last_cmd_wall <= self.command_timeout
-        if fresh:
+        if not self._answered and self._last_cmd is not None:
+            self.missed += 1
+        if now - self._last_cmd_wall <= self.command_timeout:
             if self._timed_out:
                 self._timed_out = False
                 self.get_logger().info("commands are back")
-            tau = self._last_cmd
+            self.world.step_checked(self._last_cmd)
+        elif self._last_cmd is None:
+            self.world.idle_step()  # brakes on until the first command arrives
         else:
-            if not self._timed_out and self._last_cmd is not None:
+            if not self._timed_out:
                 self._timed_out = True
                 self.get_logger().warn(f"no command for {self.command_timeout} s: zero torque")
-            tau = np.zeros(self.world.n)
-        for _ in range(min(due, 50)):
-            if self._last_cmd is None:
-                self.world.idle_step()  # brakes on until the first command arrives
-            else:
-                self.world.step(tau)
-        if due > 50:  # far behind (e.g. suspended): resynchronise instead of racing
-            self._t_start = now - self.world.time
+            self.world.step_checked(np.zeros(self.world.n))
         self._publish_state()
 
+    def diagnostics(self) -> DiagnosticStatus:
+        """The simulator's health: steps, rejected commands, realtime misses and latency."""
+        lat = list(self._latency_us)
+
+        def pct(q):
+            return f"{np.percentile(lat, q):.1f}" if lat else "nan"
+
+        kv = {"mode": self.mode, "sim_time": f"{self.world.time:.3f}",
+              "steps": str(self.world.steps), "commands_rejected": str(self.rejected),
+              "missed_periods": str(self.missed), "late_steps": str(self.late_steps),
+              "latency_us_median": pct(50), "latency_us_p99": pct(99)}
+        return DiagnosticStatus(name="sim_bridge: simulator", hardware_id="pybullet",
+                                level=DiagnosticStatus.OK, message=self.mode,
+                                values=[KeyValue(key=k, value=v) for k, v in kv.items()])
+
+    def _publish_diagnostics(self) -> None:
+        self._diag_pub.publish(DiagnosticArray(status=[self.diagnostics()]))
+
     def destroy_node(self) -> None:
-        self.world.close()
+        self._stop.set()
+        if self._thread is not None and self._thread.is_alive():
+            self._thread.join(timeout=2.0)
+        with self._lock:
+            self.world.close()
         super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> int:
     """``sim`` executable."""
-    from motion_control.ros_run import run
+    from motion_control.ros_run import executor_choice, run
 
-    return run([SimNode], args)
+    return run([SimNode], args, executor=executor_choice(args))
 
 
 if __name__ == "__main__":

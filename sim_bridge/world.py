@@ -8,6 +8,7 @@ noise are then added explicitly, only when asked for, and are known.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
@@ -110,6 +111,10 @@ class World:
         self.disturbance = _per_joint("disturbance", cfg.disturbance, n)
         self.effort_limit = (np.full(n, np.inf) if cfg.effort_limit is None
                              else _per_joint("effort_limit", cfg.effort_limit, n))
+        self._limited = bool(np.isfinite(self.effort_limit).any())
+        self._friction = bool(self.viscous.any() or self.coulomb.any())
+        self._disturbed = bool(self.disturbance.any())
+        self._dt_ns = int(round(cfg.time_step * 1e9))
         self.rng = np.random.default_rng(cfg.seed)
         self.time = 0.0
         self.steps = 0
@@ -137,15 +142,29 @@ class World:
             v = v + self.rng.normal(0.0, self.config.velocity_noise, self.n)
         return q, v, self.applied.copy()
 
+    @property
+    def time_ns(self) -> int:
+        """Sim time in integer nanoseconds (exact: steps × time_step)."""
+        return self.steps * self._dt_ns
+
+    def state_lists(self) -> tuple[list[float], list[float], list[float]]:
+        """``state()`` as plain lists (for messages), without numpy when there is no noise."""
+        if self.config.position_noise or self.config.velocity_noise:
+            q, v, tau = self.state()
+            return q.tolist(), v.tolist(), tau.tolist()
+        states = p.getJointStates(self.body, self.indices, physicsClientId=self.client)
+        return [s[0] for s in states], [s[1] for s in states], self.applied.tolist()
+
     def check_command(self, tau: Sequence[float]) -> np.ndarray:
         """The command as an (n,) array, or CommandError naming what is wrong."""
         arr = np.asarray(tau, dtype=float).reshape(-1)
         if arr.size != self.n:
             raise CommandError(f"command has {arr.size} values; expected {self.n} "
                                f"(one per joint: {self.joint_names})")
-        if not np.isfinite(arr).all():
-            raise CommandError(f"command has a non-finite value at index "
-                               f"{int(np.flatnonzero(~np.isfinite(arr))[0])}; not applied")
+        if not math.isfinite(sum(arr.tolist())):  # NaN/inf propagate into the sum
+            bad = np.flatnonzero(~np.isfinite(arr))
+            where = f"at index {int(bad[0])}" if bad.size else "(values overflow)"
+            raise CommandError(f"command has a non-finite value {where}; not applied")
         return arr
 
     def step(self, tau: Sequence[float]) -> None:
@@ -153,18 +172,23 @@ class World:
 
         τ_joint = clamp(τ, ±τ_max) + τ_dist − b q̇ − f_c sign(q̇).
         """
-        tau = self.check_command(tau)
-        actuator = np.minimum(np.maximum(tau, -self.effort_limit), self.effort_limit)
-        total = actuator + self.disturbance
-        if self.viscous.any() or self.coulomb.any():
+        self.step_checked(self.check_command(tau))
+
+    def step_checked(self, tau: np.ndarray) -> None:
+        """``step`` for a command that ``check_command`` already returned."""
+        actuator = tau
+        if self._limited:
+            actuator = np.minimum(np.maximum(tau, -self.effort_limit), self.effort_limit)
+        total = actuator + self.disturbance if self._disturbed else actuator
+        if self._friction:
             _, v = self.true_state()
             total = total - self.viscous * v - self.coulomb * np.sign(v)
         p.setJointMotorControlArray(self.body, self.indices, p.TORQUE_CONTROL,
                                     forces=total.tolist(), physicsClientId=self.client)
         p.stepSimulation(physicsClientId=self.client)
         self.applied = actuator
-        self.time = (self.steps + 1) * self.config.time_step
         self.steps += 1
+        self.time = self.steps * self.config.time_step
 
     def idle_step(self) -> None:
         """Let one time step pass with the joints held still (brakes engaged)."""

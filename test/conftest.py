@@ -24,3 +24,12 @@ def iiwa() -> RobotModel:
 @pytest.fixture(scope="session")
 def pendulum() -> RobotModel:
     return RobotModel.from_builtin("pendulum")
+
+
+@pytest.fixture(scope="session", autouse=True)
+def no_process_left_behind():
+    """Whatever a test did, the nodes it started do not outlive the session."""
+    yield
+    from ros_helpers import kill_all
+
+    kill_all()

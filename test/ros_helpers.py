@@ -31,6 +31,21 @@ def ros_env(domain: int) -> dict[str, str]:
     return env
 
 
+ALL: list[Proc] = []  # every process started, so a failed teardown still leaves none behind
+
+
+def kill_all() -> None:
+    """SIGKILL every process group this test session started and that is still alive."""
+    for proc in ALL:
+        if proc.alive():
+            try:
+                os.killpg(proc.popen.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            proc.popen.wait(5)
+    ALL.clear()
+
+
 class Proc:
     """A console script started with --ros-args; stop() ends it (SIGINT, then SIGKILL)."""
 
@@ -41,6 +56,7 @@ class Proc:
         self.popen = subprocess.Popen([str(BIN / name), *args], env=ros_env(domain),
                                       stdout=self._fh, stderr=subprocess.STDOUT,
                                       start_new_session=True)
+        ALL.append(self)
 
     def alive(self) -> bool:
         return self.popen.poll() is None

@@ -113,7 +113,20 @@ class System:
             msg.points.append(pt)
         self.probe.wait_for(lambda: self.traj_pub.get_subscription_count() > 0, 20,
                             "the controller's trajectory subscription")
-        self.traj_pub.publish(msg)
+        # A writer can see the reader before the reader has matched the writer, and DDS then
+        # drops the message: publish until the reference starts moving (3 tries, bounded).
+        for _ in range(3):
+            before = list(self.references[-1].position) if self.references else None
+            self.traj_pub.publish(msg)
+            end = self.sim_time() + 0.05
+            try:
+                self.probe.wait_for(lambda b=before: self.references and self.sim_time() > end
+                                    and list(self.references[-1].position) != b, 2.0,
+                                    "the reference to move")
+                return
+            except AssertionError:
+                continue
+        raise AssertionError("the controller never took the trajectory")
 
     def set_params(self, **values):
         req = SetParameters.Request()
@@ -126,9 +139,14 @@ class System:
 
     def close(self):
         codes = {}
-        for p in reversed(self.procs):
-            codes[p.log.name] = (p.stop(), p.output())
-        self.probe.close()
+        try:
+            for p in reversed(self.procs):
+                try:
+                    codes[p.log.name] = (p.stop(), p.output())
+                except Exception as exc:  # noqa: BLE001 - stop the others all the same
+                    codes[p.log.name] = (None, f"stop failed: {exc!r}")
+        finally:
+            self.probe.close()
         return codes
 
 
@@ -350,3 +368,63 @@ def test_realtime_mode_runs_at_wall_clock_and_holds(system):
     system.wait_sim_time(t + 1.5, timeout=10)
     np.testing.assert_allclose(system.q(), goal, atol=5e-3)
     assert system.non_finite_commands == 0
+
+
+# --------------------------------------------------------------------------- send_trajectory
+def test_send_trajectory_from_a_yaml_file_moves_only_its_joints(system):
+    import subprocess
+
+    from ros_helpers import BIN, ros_env
+
+    system.wait_sim_time(0.2)
+    t = system.sim_time()
+    done = subprocess.run([str(BIN / "send_trajectory"), "--file",
+                           str(CONFIG / "trajectory_example.yaml")],
+                          env=ros_env(system.domain), capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    system.probe.spin_for(0.3)  # catch up with what was published while we waited
+    assert system.sim_time() > t
+    system.wait_sim_time(system.sim_time() + 4.5)  # 4 s of trajectory, sent by now
+    q = system.q()
+    np.testing.assert_allclose(q[[1, 3, 5]], [0.5, -1.0, 0.8], atol=2e-3)  # the file's last point
+    np.testing.assert_allclose(q[[0, 2, 4, 6]], Q0[[0, 2, 4, 6]], atol=2e-3)  # others held
+
+
+def test_send_trajectory_refuses_bad_arguments_and_times_out_without_subscriber(tmp_path):
+    import subprocess
+
+    from ros_helpers import BIN, ros_env
+
+    env = ros_env(fresh_domain())
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("joint_names: [a]\npoints:\n  - positions: [1.0]\n    time_from_start: 0.0\n"
+                   "  - positions: [2.0]\n    time_from_start: 0.0\n")
+    r = subprocess.run([str(BIN / "send_trajectory"), "--file", str(bad)], env=env,
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "strictly increasing" in r.stderr
+    r = subprocess.run([str(BIN / "send_trajectory"), "--joints", "a", "--point", "1.0",
+                        "--time", "1.0", "--wait", "1.0"], env=env, capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 1 and "no subscriber" in r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_panda_params_file_runs_the_reduced_model_with_held_fingers(tmp_path):
+    domain = fresh_domain()
+    panda = str(CONFIG / "panda.yaml")
+    probe = Probe(domain)
+    states: list[JointState] = []
+    probe.node.create_subscription(JointState, "/joint_states", states.append, 100)
+    procs = [Proc(name, ["--ros-args", "--params-file", panda], domain, tmp_path)
+             for name in ("sim", "controller")]
+    try:
+        probe.wait_for(lambda: states and stamp(states[-1]) > 1.0, 60, "1 s of panda sim time")
+        s = states[-1]
+        assert list(s.name)[-2:] == ["panda_finger_joint1", "panda_finger_joint2"]
+        q0 = [0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8]
+        np.testing.assert_allclose(s.position[:7], q0, atol=2e-3)  # held by inverse dynamics
+    finally:
+        outs = [(p.stop(), p.output()) for p in procs]
+        probe.close()
+    for code, out in outs:
+        assert code == 0 and "Traceback" not in out, out

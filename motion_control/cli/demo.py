@@ -1,14 +1,212 @@
-"""``demo``: the main job. (For now the pybullet run without ROS.)"""
+"""``demo``: sim and controller as real processes over DDS; a trajectory; laws switched live.
+
+The iiwa follows a smooth motion while the demo sets the ``controller`` parameter through the
+SetParameters service (what ``ros2 param set`` calls) every few seconds of sim time, then
+prints a table per law: RMS and max tracking error, saturated commands, loop rate. Exits 0 only
+if every law tracked sanely. ``--offline`` runs the laws in pybullet without ROS instead.
+"""
 
 from __future__ import annotations
 
+import argparse
+import math
+import os
+import signal
+import subprocess
 import sys
+import time
+from pathlib import Path
 
-from motion_control.cli import demo_offline
+import numpy as np
+
+from motion_control.metrics import Segment, segment, table
+from motion_control.robots import config_dir
+
+LAWS = ("pd_gravity", "pd_plus", "inverse_dynamics", "pid_inverse_dynamics",
+        "approximate_inverse_dynamics", "pd_feedforward", "pid", "pd")
+JOINTS = [f"lbr_iiwa_joint_{i}" for i in range(1, 8)]
+Q0 = np.array([0.0, 0.5, 0.0, -1.0, 0.0, 0.8, 0.0])
+AMPLITUDE = np.array([0.3, 0.2, 0.3, 0.25, 0.4, 0.4, 0.5])
+FREQUENCY = 0.25  # Hz
+SANE_MAX_ERROR = 0.1  # rad: every law must stay within this on the demo motion
+
+
+def motion_points(duration: float, step: float = 0.25):
+    """Points of q = Q0 + A sin(2π f t) with exact velocities and accelerations (quintic)."""
+    from builtin_interfaces.msg import Duration
+    from trajectory_msgs.msg import JointTrajectoryPoint
+
+    w = 2 * math.pi * FREQUENCY
+    pts = []
+    for k in range(1, int(round(duration / step)) + 1):
+        t = k * step
+        s, c = math.sin(w * t), math.cos(w * t)
+        pts.append(JointTrajectoryPoint(
+            positions=(Q0 + AMPLITUDE * s).tolist(), velocities=(AMPLITUDE * w * c).tolist(),
+            accelerations=(-AMPLITUDE * w * w * s).tolist(),
+            time_from_start=Duration(sec=int(t), nanosec=int(round((t % 1) * 1e9)))))
+    return pts
+
+
+class Demo:
+    """The demo's own node: sends, switches, listens to ~/error and ~/reference."""
+
+    def __init__(self, node, effort_limit: np.ndarray) -> None:
+        from rcl_interfaces.srv import SetParameters
+        from sensor_msgs.msg import JointState
+        from trajectory_msgs.msg import JointTrajectory
+
+        self.node = node
+        self.limit = effort_limit
+        self.errors: list[tuple[float, float, np.ndarray]] = []  # (sim t, wall t, e)
+        self.saturated: list[float] = []
+        self.non_finite = 0
+        node.create_subscription(JointState, "/motion_controller/error", self._on_error, 100)
+        node.create_subscription(JointState, "/motion_controller/reference", self._on_ref, 100)
+        self.traj_pub = node.create_publisher(JointTrajectory,
+                                              "/motion_controller/joint_trajectory", 10)
+        self.params = node.create_client(SetParameters, "/motion_controller/set_parameters")
+
+    def _on_error(self, msg) -> None:
+        t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        self.errors.append((t, time.monotonic(), np.array(msg.position)))
+
+    def _on_ref(self, msg) -> None:
+        tau = np.array(msg.effort)
+        if not np.isfinite(tau).all():
+            self.non_finite += 1
+        elif np.any(np.abs(tau) >= self.limit - 1e-9):
+            self.saturated.append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
+
+    def sim_time(self) -> float:
+        return self.errors[-1][0] if self.errors else -1.0
+
+    def set_controller(self, name: str):
+        from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+        from rcl_interfaces.srv import SetParameters
+
+        req = SetParameters.Request(parameters=[Parameter(
+            name="controller",
+            value=ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=name))])
+        return self.params.call_async(req)
+
+
+def spin_until(executor, predicate, timeout: float, what: str) -> None:
+    end = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > end:
+            raise TimeoutError(f"timed out after {timeout:.0f} s waiting for {what}")
+        executor.spin_once(timeout_sec=0.05)
+
+
+def start(module: str, args: list[str], log: Path) -> subprocess.Popen:
+    fh = open(log, "w")  # noqa: SIM115 - the child owns it
+    return subprocess.Popen([sys.executable, "-m", module, "--ros-args", *args],
+                            stdout=fh, stderr=subprocess.STDOUT, start_new_session=True,
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+
+
+def stop(procs: list[subprocess.Popen]) -> None:
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+    for p in procs:
+        try:
+            p.wait(10)
+        except subprocess.TimeoutExpired:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait(5)
+
+
+def run_ros(args) -> int:
+    import rclpy
+
+    from motion_control.model import RobotModel
+    from motion_control.ros_run import make_executor
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    params = str(config_dir() / "iiwa.yaml")
+    mode = "realtime" if args.realtime else "lockstep"
+    print(f"demo: starting sim ({mode}) and controller; logs in {out}/", flush=True)
+    procs = [start("sim_bridge.node", ["--params-file", params, "-p", f"mode:={mode}"],
+                   out / "sim.log"),
+             start("motion_control.node", ["--params-file", params,
+                                           "-p", f"controller:={LAWS[0]}"],
+                   out / "controller.log")]
+    rclpy.init(args=["demo"])
+    node = rclpy.create_node("demo")
+    executor = make_executor("events")
+    executor.add_node(node)
+    limit = RobotModel.from_builtin("iiwa").effort_limit
+    demo = Demo(node, limit)
+    segments: list[Segment] = []
+    try:
+        spin_until(executor, lambda: demo.sim_time() > 0.2, 60, "the control loop to run")
+        duration = args.seconds_per_law * len(LAWS)
+        spin_until(executor, lambda: demo.traj_pub.get_subscription_count() > 0, 10,
+                   "the trajectory subscriber")
+        from trajectory_msgs.msg import JointTrajectory
+
+        t0 = demo.sim_time()
+        demo.traj_pub.publish(JointTrajectory(joint_names=JOINTS,
+                                              points=motion_points(duration + 0.5)))
+        print(f"demo: trajectory sent at sim t = {t0:.3f} s; {len(LAWS)} laws, "
+              f"{args.seconds_per_law} s each", flush=True)
+        for k, law in enumerate(LAWS):
+            if k > 0:
+                future = demo.set_controller(law)
+                spin_until(executor, future.done, 10, f"the switch to {law}")
+                res = future.result().results[0]
+                if not res.successful:
+                    raise RuntimeError(f"switch to {law} refused: {res.reason}")
+            start_t = demo.sim_time()
+            end_t = t0 + (k + 1) * args.seconds_per_law
+            spin_until(executor, lambda e=end_t: demo.sim_time() >= e, 120,
+                       f"sim time {end_t:.2f} s")
+            rows = [(t, w, e) for t, w, e in demo.errors if start_t < t <= end_t]
+            t_arr = np.array([r[0] for r in rows])
+            e_arr = np.array([r[2] for r in rows])
+            wall = rows[-1][1] - rows[0][1] if len(rows) > 1 else float("nan")
+            sat = sum(1 for t in demo.saturated if start_t < t <= end_t)
+            segments.append(segment(law, t_arr, e_arr, sat, wall))
+            s = segments[-1]
+            print(f"  [{k + 1}/{len(LAWS)}] {law:30s} max |e| {s.max_error:.2e} rad, "
+                  f"RMS {s.rms_error:.2e}, {s.loop_rate:,.0f} Hz", flush=True)
+            demo.errors = demo.errors[-10:]
+    except (TimeoutError, RuntimeError) as exc:
+        print(f"demo: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+        stop(procs)
+    report = table(segments)
+    (out / "demo_table.md").write_text(report + "\n")
+    print(report)
+    sane = demo.non_finite == 0 and all(s.max_error < SANE_MAX_ERROR for s in segments)
+    print(f"demo: {'tracking sane' if sane else 'TRACKING NOT SANE'}; table in "
+          f"{out / 'demo_table.md'}")
+    return 0 if sane else 1
 
 
 def main(argv: list[str] | None = None) -> int:
-    return demo_offline.main(argv)
+    ap = argparse.ArgumentParser(prog="demo", description=__doc__)
+    ap.add_argument("--offline", action="store_true", help="pybullet only, no ROS")
+    ap.add_argument("--realtime", action="store_true", help="sim in realtime mode (1 kHz)")
+    ap.add_argument("--seconds-per-law", type=float, default=2.0, help="sim seconds per law")
+    ap.add_argument("--out", default="out/demo", help="folder for logs and the table")
+    from rclpy.utilities import remove_ros_args
+
+    argv = remove_ros_args(list(sys.argv if argv is None else argv))[1:]
+    args = ap.parse_args(argv)
+    if args.offline:
+        from motion_control.cli import demo_offline
+
+        return demo_offline.main(["--duration", str(args.seconds_per_law * 2)])
+    return run_ros(args)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,135 @@
+"""The lockstep loop over DDS (sim and controller in two processes, iiwa, inverse_dynamics)
+as a ratio to the loop without ROS and to a bare two-process ping-pong, all in this run;
+and the controller's compute time per state from /diagnostics.
+
+Run: python bench/bench_ros_loop.py [--seconds 5] [--executor events|single]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import random
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from motion_control.gains import make_gains
+from motion_control.laws import make_law
+from motion_control.loop import ControlLoop
+from motion_control.model import RobotModel
+from motion_control.robots import builtin_urdf_path, config_dir
+from sim_bridge.closed_loop import constant, run
+from sim_bridge.world import World, WorldConfig
+
+HERE = Path(__file__).resolve().parent
+Q0 = np.array([0.0, 0.5, 0.0, -1.0, 0.0, 0.8, 0.0])
+
+
+def no_ros_rate(seconds: float) -> float:
+    """Iterations/s of World.step + ControlLoop.step (inverse dynamics) in one process."""
+    model = RobotModel.from_builtin("iiwa")
+    loop = ControlLoop(make_law("inverse_dynamics", model, make_gains(7, natural_frequency=20)))
+    with World(WorldConfig(str(builtin_urdf_path("iiwa")), initial_positions=Q0)) as w:
+        steps = 2000
+        t0 = time.perf_counter()
+        run(w, loop, constant(Q0), steps * 0.001)
+        per = (time.perf_counter() - t0) / steps
+        n = max(int(seconds / per), 1000)
+        t0 = time.perf_counter()
+        run(w, loop, constant(Q0), n * 0.001)
+        return n / (time.perf_counter() - t0)
+
+
+def env() -> dict[str, str]:
+    return {**os.environ, "ROS_DOMAIN_ID": str(random.randrange(100, 200)),
+            "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "PYTHONUNBUFFERED": "1"}
+
+
+def pingpong(seconds: float, executor: str) -> tuple[float, float]:
+    e = env()
+    pong = subprocess.Popen([sys.executable, str(HERE / "pingpong.py"), "pong", "--executor",
+                             executor], env=e)
+    try:
+        out = subprocess.run([sys.executable, str(HERE / "pingpong.py"), "ping", "--seconds",
+                              str(seconds), "--executor", executor], env=e, capture_output=True,
+                             text=True, timeout=seconds + 60, check=True).stdout.split()
+        return float(out[0]), float(out[1])
+    finally:
+        pong.terminate()
+        pong.wait(10)
+
+
+def lockstep(seconds: float, executor: str, extra: list[str]) -> dict[str, float]:
+    """Run sim + controller; read the loop rate and compute time from /diagnostics."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    e = env()
+    params = str(config_dir() / "iiwa.yaml")
+    procs = [subprocess.Popen([sys.executable, "-m", mod, "--ros-args", "--params-file", params,
+                               "-p", f"executor:={executor}", *extra], env=e,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+             for mod in ("sim_bridge.node", "motion_control.node")]
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx, domain_id=int(e["ROS_DOMAIN_ID"]))
+    node = rclpy.create_node("bench", context=ctx)
+    ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    seen: list[tuple[float, dict[str, str]]] = []
+    def on_diag(m):
+        for st in m.status:
+            if st.name.startswith("motion_controller"):
+                seen.append((time.monotonic(), {kv.key: kv.value for kv in st.values}))
+
+    node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
+    try:
+        end = time.monotonic() + 60
+        while (not seen or int(seen[-1][1].get("states", "0")) < 1000) and \
+                time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.1)
+        k = len(seen)
+        end = time.monotonic() + seconds + 5
+        while len(seen) < k + int(seconds) + 1 and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.1)
+        (t0, d0), (t1, d1) = seen[k], seen[-1]
+        rate = (int(d1["states"]) - int(d0["states"])) / (t1 - t0)
+        return {"rate": rate, "compute_median": float(d1["compute_us_median"]),
+                "compute_p99": float(d1["compute_us_p99"]),
+                "publish_median": float(d1["publish_us_median"])}
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+        for p in procs:
+            p.terminate()
+        for p in procs:
+            p.wait(10)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--seconds", type=float, default=5.0)
+    ap.add_argument("--executor", default="events", choices=["events", "single"])
+    ap.add_argument("--node-args", nargs=argparse.REMAINDER, default=[],
+                    help="extra --ros-args for both nodes, e.g. -p use_sim_time:=false")
+    args = ap.parse_args()
+    base = no_ros_rate(args.seconds)
+    pp_rate, pp_rtt = pingpong(args.seconds, args.executor)
+    ls = lockstep(args.seconds, args.executor, args.node_args)
+    print(f"executor {args.executor}, {args.seconds:.0f} s each")
+    print(f"  no-ROS loop (pybullet + inverse_dynamics): {base:8.0f} it/s")
+    print(f"  bare ping-pong, two processes:              {pp_rate:8.0f} it/s "
+          f"(median round trip {pp_rtt:.0f} µs)")
+    print(f"  lockstep sim + controller, two processes:   {ls['rate']:8.0f} it/s "
+          f"= {ls['rate'] / base:.2f} of no-ROS, {ls['rate'] / pp_rate:.2f} of ping-pong; "
+          f"real-time factor {ls['rate'] * 0.001:.2f}")
+    print(f"  controller compute per state (diagnostics): median {ls['compute_median']:.1f} µs,"
+          f" p99 {ls['compute_p99']:.1f} µs up to the publish call; the publish call itself "
+          f"median {ls['publish_median']:.1f} µs")
+
+
+if __name__ == "__main__":
+    main()

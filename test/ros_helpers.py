@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import random
 import signal
@@ -38,10 +39,8 @@ def kill_all() -> None:
     """SIGKILL every process group this test session started and that is still alive."""
     for proc in ALL:
         if proc.alive():
-            try:
+            with contextlib.suppress(ProcessLookupError):
                 os.killpg(proc.popen.pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
             proc.popen.wait(5)
     ALL.clear()
 

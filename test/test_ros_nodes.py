@@ -120,7 +120,7 @@ class System:
             self.traj_pub.publish(msg)
             end = self.sim_time() + 0.05
             try:
-                self.probe.wait_for(lambda b=before: self.references and self.sim_time() > end
+                self.probe.wait_for(lambda b=before, e=end: self.references and self.sim_time() > e
                                     and list(self.references[-1].position) != b, 2.0,
                                     "the reference to move")
                 return

@@ -132,7 +132,10 @@ def run_ros(args) -> int:
     procs = [start("sim_bridge.node", ["--params-file", params, "-p", f"mode:={mode}"],
                    out / "sim.log"),
              start("motion_control.node", ["--params-file", params,
-                                           "-p", f"controller:={LAWS[0]}"],
+                                           "-p", f"controller:={LAWS[0]}",
+                                           # the approximate law's model: 20 % light, no C
+                                           "-p", "approximate.mass_scale:=0.8",
+                                           "-p", "approximate.drop_coriolis:=true"],
                    out / "controller.log")]
     rclpy.init(args=["demo"])
     node = rclpy.create_node("demo")

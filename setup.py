@@ -9,7 +9,7 @@ PACKAGE = "motion_control"
 setup(
     name=PACKAGE,
     version="0.1.0",
-    packages=[PACKAGE, f"{PACKAGE}.laws", "sim_bridge"],
+    packages=[PACKAGE, f"{PACKAGE}.laws", f"{PACKAGE}.bag", f"{PACKAGE}.cli", "sim_bridge"],
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
@@ -27,6 +27,9 @@ setup(
             "sim = sim_bridge.node:main",
             "send_trajectory = motion_control.cli.send_trajectory:main",
             "sim_and_controller = motion_control.cli.sim_and_controller:main",
+            "record = motion_control.cli.record:main",
+            "replay = motion_control.cli.replay:main",
+            "report = motion_control.cli.report:main",
             "demo = motion_control.cli.demo:main",
         ],
     },

@@ -63,17 +63,25 @@ def pingpong(seconds: float, executor: str) -> tuple[float, float]:
         pong.wait(10)
 
 
-def lockstep(seconds: float, executor: str, extra: list[str]) -> dict[str, float]:
-    """Run sim + controller; read the loop rate and compute time from /diagnostics."""
+def lockstep(seconds: float, executor: str, extra: list[str],
+             record_to: str | None = None) -> dict[str, float]:
+    """Run sim + controller (and a recorder); read the loop rate and compute time from
+    /diagnostics."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
 
     e = env()
     params = str(config_dir() / "iiwa.yaml")
-    procs = [subprocess.Popen([sys.executable, "-m", mod, "--ros-args", "--params-file", params,
-                               "-p", f"executor:={executor}", *extra], env=e,
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-             for mod in ("sim_bridge.node", "motion_control.node")]
+    procs = []
+    if record_to:
+        procs.append(subprocess.Popen([sys.executable, "-m", "motion_control.cli.record", "-o",
+                                       record_to, "--quiet"], env=e,
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        time.sleep(2.0)  # the recorder's subscriptions exist before the loop starts
+    procs += [subprocess.Popen([sys.executable, "-m", mod, "--ros-args", "--params-file", params,
+                                "-p", f"executor:={executor}", *extra], env=e,
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+              for mod in ("sim_bridge.node", "motion_control.node")]
     ctx = rclpy.context.Context()
     rclpy.init(context=ctx, domain_id=int(e["ROS_DOMAIN_ID"]))
     node = rclpy.create_node("bench", context=ctx)
@@ -103,10 +111,9 @@ def lockstep(seconds: float, executor: str, extra: list[str]) -> dict[str, float
     finally:
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
-        for p in procs:
-            p.terminate()
-        for p in procs:
-            p.wait(10)
+        for p in reversed(procs):  # the recorder last, so it sees everything
+            p.send_signal(2)
+            p.wait(20)
 
 
 def main() -> None:

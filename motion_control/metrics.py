@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 
-@dataclass(frozen=True)
+@dataclass
 class Segment:
     """Tracking statistics of one law over one stretch of a run."""
 
@@ -18,6 +18,8 @@ class Segment:
     max_error: float  # rad, max over time and joints of |e_i|
     saturations: int  # steps with a clamped joint
     loop_rate: float  # commands per second of wall time (nan when not measured)
+    period_p50_ms: float = float("nan")  # between commands, wall time
+    period_p99_ms: float = float("nan")
 
 
 def segment(law: str, t: np.ndarray, e: np.ndarray, saturations: int = 0,

@@ -122,20 +122,23 @@ class JointTrajectory:
                  start_time: float, now: float, start_state: tuple[np.ndarray, ...]) -> None:
         """Build from points (validated whole) starting at ``start_time`` (absolute, s).
 
-        ``start_state`` = (q, q̇, q̈) of these joints at ``now``, the first knot. Points whose
-        time is not after ``now`` are dropped, as joint_trajectory_controller does; if none is
-        left the trajectory is refused.
+        ``start_state`` = (q, q̇, q̈) of these joints at ``now``. The first knot is at
+        max(now, start_time): a trajectory stamped in the future holds the start state until
+        its start (so it does not depend on when it arrived). Points whose time is not after
+        the first knot are dropped, as joint_trajectory_controller does; if none is left the
+        trajectory is refused.
         """
         self.indices, self.fields = validate(joint_names, points, known)
         self.joint_names = list(joint_names)
         n = len(self.indices)
         q0, v0, a0 = (np.asarray(x, dtype=float).reshape(n) for x in start_state)
         times = [start_time + float(p.time_from_start) for p in points]
-        keep = [i for i, t in enumerate(times) if t > now]
+        first = max(now, start_time)
+        keep = [i for i, t in enumerate(times) if t > first]
         if not keep:
             raise TrajectoryError(f"every point is in the past (last at t={times[-1]:.6f}, "
                                   f"now t={now:.6f})")
-        self.knots = np.array([now] + [times[i] for i in keep])
+        self.knots = np.array([first] + [times[i] for i in keep])
         P = np.array([q0] + [points[i].positions for i in keep], dtype=float)
         if "v" in self.fields:
             V = np.array([v0] + [points[i].velocities for i in keep], dtype=float)
@@ -160,6 +163,9 @@ class JointTrajectory:
         """(q_d, q̇_d, q̈_d) at time t, each (len(indices),); holds the last point after it."""
         if t >= self.end_time:
             return self.final, self._zero, self._zero
+        if t < self._knots[0]:
+            c = self.coeffs[0]
+            return c[0], self._zero, self._zero  # before the start: hold the start position
         k = max(bisect.bisect_right(self._knots, t) - 1, 0)
         s = max(t - self._knots[k], 0.0)
         c = self.coeffs[k]

@@ -44,6 +44,7 @@ class SimNode(Node):
             ("robot", "iiwa", ro), ("urdf_path", "", ro), ("mode", "lockstep", ro),
             ("time_step", 0.001, ro), ("command_timeout", 0.1, ro),
             ("lockstep_timeout", 0.5, ro), ("publish_clock", True, ro),
+            ("wait_for_subscribers", 0, ro),
             ("initial_positions", 0.0, dyn), ("viscous_friction", 0.0, dyn),
             ("coulomb_friction", 0.0, dyn), ("disturbance", 0.0, dyn),
             ("payload_mass", 0.0, ro), ("payload_link", "", ro), ("effort_limit", 0.0, dyn),
@@ -84,6 +85,9 @@ class SimNode(Node):
         self.command_timeout = p["command_timeout"]
         self.lockstep_timeout = p["lockstep_timeout"]
         self.publish_clock = p["publish_clock"]
+        # lockstep: no step until this many readers listen to /joint_states (a recorder
+        # attached before the run starts, as a paused simulator would wait)
+        self.wait_for_subscribers = int(p["wait_for_subscribers"])
         w = self.world
         self._state = JointState(name=w.joint_names + list(w.held))
         self._clock = ClockMsg()
@@ -170,6 +174,10 @@ class SimNode(Node):
             self.rejected += 1
             self._bad_input.warn(f"command rejected, not applied: {exc}")
             return
+        if self.mode == "lockstep" and self.wait_for_subscribers and \
+                self._state_pub.get_subscription_count() < self.wait_for_subscribers:
+            return  # still waiting for listeners: state 0 is offered again by the timer
+        self.wait_for_subscribers = 0
         self._last_cmd = tau
         self._last_cmd_wall = time.perf_counter()
         if not self._answered:

@@ -68,6 +68,15 @@ def test_future_stamp_and_points_in_the_past():
     pts = [Point([1.0, 2.0], (), (), 1.0), Point([3.0, 2.0], (), (), 2.0)]
     tr = JointTrajectory(NAMES, pts, NAMES, start_time=5.0, now=0.0, start_state=START)
     np.testing.assert_allclose(tr.sample(6.0)[0], [1.0, 2.0])
+    assert tr.knots[0] == 5.0  # starts at its stamp, not at arrival
+    for t in (0.0, 2.5, 4.999):  # holds the start position until then
+        q, v, a = tr.sample(t)
+        np.testing.assert_array_equal(q, START[0])
+        assert not v.any() and not a.any()
+    # so the same trajectory received at another time before its start is the same motion
+    other = JointTrajectory(NAMES, pts, NAMES, start_time=5.0, now=3.0, start_state=START)
+    for t in (5.5, 6.2, 6.9):
+        np.testing.assert_array_equal(other.sample(t)[0], tr.sample(t)[0])
     late = JointTrajectory(NAMES, pts, NAMES, start_time=0.0, now=1.5, start_state=START)
     assert late.knots.tolist() == [1.5, 2.0]
     with pytest.raises(TrajectoryError, match="every point is in the past"):

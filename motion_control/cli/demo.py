@@ -137,6 +137,19 @@ def run_ros(args) -> int:
                                            "-p", "approximate.mass_scale:=0.8",
                                            "-p", "approximate.drop_coriolis:=true"],
                    out / "controller.log")]
+    import shutil
+
+    bag_dir = out / "bag"
+    if bag_dir.exists():
+        shutil.rmtree(bag_dir)
+    limit_csv = ",".join(f"{x:g}" for x in RobotModel.from_builtin("iiwa").effort_limit)
+    fh = open(out / "record.log", "w")  # noqa: SIM115 - the child owns it
+    procs.append(subprocess.Popen(
+        [sys.executable, "-m", "motion_control.cli.record", "-o", str(bag_dir), "--quiet",
+         "--custom-data", f"controller={LAWS[0]}", "--custom-data", f"effort_limit={limit_csv}",
+         "--custom-data", "robot=iiwa"],
+        stdout=fh, stderr=subprocess.STDOUT, start_new_session=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"}))
     rclpy.init(args=["demo"])
     node = rclpy.create_node("demo")
     executor = make_executor("events")
@@ -147,8 +160,8 @@ def run_ros(args) -> int:
     try:
         spin_until(executor, lambda: demo.sim_time() > 0.2, 60, "the control loop to run")
         duration = args.seconds_per_law * len(LAWS)
-        spin_until(executor, lambda: demo.traj_pub.get_subscription_count() > 0, 10,
-                   "the trajectory subscriber")
+        spin_until(executor, lambda: demo.traj_pub.get_subscription_count() >= 2, 20,
+                   "the controller and the recorder")
         from trajectory_msgs.msg import JointTrajectory
 
         t0 = demo.sim_time()
@@ -189,6 +202,16 @@ def run_ros(args) -> int:
     report = table(segments)
     (out / "demo_table.md").write_text(report + "\n")
     print(report)
+    from motion_control.bag.reader import BagError
+    from motion_control.cli.report import make_report
+
+    try:
+        rep_dir, _ = make_report(bag_dir, out / "report")
+        print(f"demo: bag {bag_dir}/, report {rep_dir}/report.md (+ joints.png, error.png, "
+              f"torque.png)")
+    except BagError as exc:
+        print(f"demo: no report: {exc}", file=sys.stderr)
+        return 1
     sane = demo.non_finite == 0 and all(s.max_error < SANE_MAX_ERROR for s in segments)
     print(f"demo: {'tracking sane' if sane else 'TRACKING NOT SANE'}; table in "
           f"{out / 'demo_table.md'}")

@@ -1,0 +1,103 @@
+"""``replay``: publish a bag's messages with their original timing, as ``ros2 bag play`` does.
+
+  replay run1                       # original timing
+  replay run1 --rate 2 --loop --topics /joint_states /motion_controller/joint_trajectory
+  replay run1 --clock               # also publish /clock from the bag's times
+  replay run1 --fast                # as fast as the subscribers keep up (reliable, keep-all)
+
+Exit codes: 0 done, 2 a bag that cannot be read or holds a type that is not installed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+from motion_control.bag.reader import BagError, read_bag
+from motion_control.cli.record import message_class
+
+
+def main(argv: list[str] | None = None) -> int:
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from rclpy.utilities import remove_ros_args
+    from rosgraph_msgs.msg import Clock
+
+    argv = list(sys.argv if argv is None else argv)
+    ap = argparse.ArgumentParser(prog="replay", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("bag")
+    ap.add_argument("--rate", type=float, default=1.0, help="speed factor (2: twice as fast)")
+    ap.add_argument("--loop", action="store_true", help="start again at the end")
+    ap.add_argument("--topics", nargs="+", help="only these topics")
+    ap.add_argument("--clock", action="store_true", help="publish /clock from the bag's times")
+    ap.add_argument("--fast", action="store_true",
+                    help="no timing: publish as fast as the subscribers take the messages")
+    ap.add_argument("--wait", type=float, default=2.0,
+                    help="s to wait for subscribers before starting")
+    args = ap.parse_args(remove_ros_args(argv)[1:])
+    if not args.rate > 0:
+        print("replay: --rate must be > 0", file=sys.stderr)
+        return 2
+    try:
+        bag = read_bag(args.bag)
+        topics = {t: ty for t, ty in bag.topics.items()
+                  if args.topics is None or t in args.topics}
+        classes = {}
+        for t, ty in topics.items():
+            try:
+                classes[t] = message_class(ty)
+            except (ImportError, AttributeError, ValueError) as exc:
+                raise BagError(f"topic {t} has type {ty!r}, which is not installed here "
+                               f"({exc})") from None
+    except BagError as exc:
+        print(f"replay: {exc}", file=sys.stderr)
+        return 2
+    if bag.truncated:
+        print(f"replay: {args.bag} ends early (recorder killed?): replaying the "
+              f"{len(bag.messages)} complete messages", file=sys.stderr)
+    messages = [m for m in bag.messages if m.topic in topics]
+    if not messages:
+        print("replay: nothing to replay", file=sys.stderr)
+        return 0
+    rclpy.init(args=argv)
+    node = rclpy.create_node("replay")
+    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    if args.fast:
+        qos = QoSProfile(depth=1, history=HistoryPolicy.KEEP_ALL,
+                         reliability=ReliabilityPolicy.RELIABLE)
+    pubs = {t: node.create_publisher(classes[t], t, qos) for t in topics}
+    clock = node.create_publisher(Clock, "/clock", 10) if args.clock else None
+    try:
+        end = time.monotonic() + args.wait
+        while time.monotonic() < end and not all(p.get_subscription_count() for p in
+                                                 pubs.values()):
+            rclpy.spin_once(node, timeout_sec=0.05)
+        while True:
+            t_bag0, t_wall0 = messages[0].log_time, time.monotonic()
+            for m in messages:
+                if not args.fast:
+                    due = t_wall0 + (m.log_time - t_bag0) * 1e-9 / args.rate
+                    delay = due - time.monotonic()
+                    if delay > 0:
+                        time.sleep(delay)
+                if clock is not None:
+                    c = Clock()
+                    c.clock.sec, c.clock.nanosec = divmod(m.log_time, 1_000_000_000)
+                    clock.publish(c)
+                pubs[m.topic].publish(m.data)
+            if not args.loop:
+                break
+        print(f"replay: published {len(messages)} messages on {len(pubs)} topics")
+        return 0
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 0
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,284 @@
+"""Bags: rosbag2's MCAP layout read back two ways, kill -9 safety, bad bags, replay, report."""
+
+from __future__ import annotations
+
+import io
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from bag_replay import replay
+from mcap.reader import make_reader
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from motion_control.bag import BagError, BagWriter, read_bag
+from motion_control.bag.definitions import full_text
+from motion_control.cli.record import message_class
+
+from ros_helpers import BIN, Probe, Proc, fresh_domain, ros_env
+
+pytestmark = pytest.mark.timeout(240)
+
+DATA = Path(__file__).resolve().parent / "data"
+GOLDEN = sorted(p for p in DATA.iterdir() if (p / "metadata.yaml").is_file())
+
+
+def independent_read(mcap_path: Path):
+    """The plain mcap reader + rclpy deserialisation with the type named by the schema."""
+    out = []
+    with open(mcap_path, "rb") as f:
+        reader = make_reader(f)
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            msg = deserialize_message(message.data, message_class(schema.name))
+            out.append((channel.topic, schema.name, message.log_time, message.publish_time,
+                        msg))
+        summary = reader.get_summary()
+    return out, summary
+
+
+def check_bag(path: Path) -> None:
+    bag = read_bag(path)
+    assert not bag.truncated
+    theirs, summary = independent_read(bag.mcap_path)
+    ours = [(m.topic, m.type, m.log_time, m.publish_time,
+             deserialize_message(m.data, message_class(m.type))) for m in bag.messages]
+    assert ours == theirs  # same messages, same order, same times
+    info = yaml.safe_load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert info["version"] == 9 and info["storage_identifier"] == "mcap"
+    assert info["relative_file_paths"] == [bag.mcap_path.name] == [f["path"] for f in
+                                                                    info["files"]]
+    assert info["message_count"] == len(ours) == info["files"][0]["message_count"]
+    for t in info["topics_with_message_count"]:
+        md = t["topic_metadata"]
+        assert t["message_count"] == sum(1 for m in ours if m[0] == md["name"])
+        assert md["serialization_format"] == "cdr" and md["type"] == bag.topics[md["name"]]
+    times = [m[2] for m in ours]
+    assert info["starting_time"]["nanoseconds_since_epoch"] == min(times)
+    assert info["duration"]["nanoseconds"] == max(times) - min(times)
+    assert summary.statistics.message_count == len(ours)
+    with open(bag.mcap_path, "rb") as f:
+        header = make_reader(f).get_header()
+    assert header.profile == "ros2"
+    for ch in summary.channels.values():
+        assert ch.message_encoding == "cdr" and "offered_qos_profiles" in ch.metadata
+    for sc in summary.schemas.values():
+        assert sc.encoding == "ros2msg" and sc.data.decode() == full_text(sc.name)
+    assert all(c.compression == "zstd" for c in summary.chunk_indexes)
+
+
+def test_written_bag_reads_back_identically_both_ways(tmp_path):
+    out = tmp_path / "unit"
+    with BagWriter(out, custom_data={"k": "v"}) as w:
+        w.add_topic("/joint_states", "sensor_msgs/msg/JointState",
+                    [{"history": "keep_last", "depth": 10}], "RIHS01_x")
+        w.add_topic("/cmd", "std_msgs/msg/Float64MultiArray")
+        for k in range(3000):
+            js = JointState(name=["a", "b"], position=[k * 1e-3, -1.0], velocity=[0.0, 1.0])
+            js.header.stamp.sec, js.header.stamp.nanosec = divmod(k * 1_000_000, 10**9)
+            w.write("/joint_states", serialize_message(js), 10**9 + k * 10**6,
+                    10**9 + k * 10**6 - 5)
+            if k % 3 == 0:
+                w.write("/cmd", serialize_message(Float64MultiArray(data=[float(k)])),
+                        10**9 + k * 10**6 + 1)
+    check_bag(out)
+    bag = read_bag(out)
+    assert bag.custom_data == {"k": "v"} and len(bag.on("/cmd")) == 1000
+    first = deserialize_message(bag.on("/joint_states")[7].data, JointState)
+    assert first.position[0] == pytest.approx(0.007)
+    assert "MSG: std_msgs/Header" in bag.definitions["sensor_msgs/msg/JointState"]
+    with pytest.raises(FileExistsError):
+        BagWriter(out)
+
+
+@pytest.mark.parametrize("path", GOLDEN, ids=lambda p: p.name)
+def test_golden_bags_are_consistent(path):
+    check_bag(path)
+    assert sum(f.stat().st_size for g in GOLDEN for f in g.iterdir()) < 1_000_000
+
+
+# --------------------------------------------------------------------------- recorder process
+def numbered_publisher(probe: Probe):
+    pub = probe.node.create_publisher(Float64MultiArray, "/numbers", 1000)
+    return pub
+
+
+def publish_numbers(probe, pub, start, count, rate=1000.0):
+    period = 1.0 / rate
+    t = time.monotonic()
+    for k in range(start, start + count):
+        pub.publish(Float64MultiArray(data=[float(k)] * 4))
+        t += period
+        delay = t - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+        if k % 50 == 0:
+            probe.executor.spin_once(timeout_sec=0)
+
+
+def recorded_numbers(path: Path) -> list[int]:
+    return [int(deserialize_message(m.data, Float64MultiArray).data[0])
+            for m in read_bag(path).on("/numbers")]
+
+
+def start_recorder(tmp_path, domain, out):
+    rec = Proc("record", ["-o", str(out), "--quiet", "/numbers"], domain, tmp_path)
+    return rec
+
+
+def test_record_stops_cleanly_on_sigint_and_loses_nothing(tmp_path):
+    domain = fresh_domain()
+    probe = Probe(domain)
+    pub = numbered_publisher(probe)
+    out = tmp_path / "clean"
+    rec = start_recorder(tmp_path, domain, out)
+    try:
+        probe.wait_for(lambda: pub.get_subscription_count() > 0, 30, "the recorder")
+        probe.spin_for(0.5)
+        publish_numbers(probe, pub, 0, 2000)
+        probe.spin_for(0.5)
+        assert rec.stop(signal.SIGINT) == 0, rec.output()
+    finally:
+        rec.stop()
+        probe.close()
+    assert "Traceback" not in rec.output()
+    assert recorded_numbers(out) == list(range(2000))  # every one, in order
+    check_bag(out)
+
+
+def test_recorder_killed_mid_run_keeps_all_but_the_last_chunk(tmp_path):
+    from motion_control.bag.writer import CHUNK_SIZE
+
+    domain = fresh_domain()
+    probe = Probe(domain)
+    pub = numbered_publisher(probe)
+    out = tmp_path / "killed"
+    rec = start_recorder(tmp_path, domain, out)
+    try:
+        probe.wait_for(lambda: pub.get_subscription_count() > 0, 30, "the recorder")
+        probe.spin_for(0.5)
+        publish_numbers(probe, pub, 0, 6000, rate=3000.0)
+        probe.spin_for(0.3)
+        rec.stop(signal.SIGKILL)
+    finally:
+        rec.stop()
+        probe.close()
+    bag = read_bag(out)
+    assert bag.truncated
+    got = recorded_numbers(out)
+    assert got == list(range(len(got)))  # a clean prefix, in order
+    per_message = len(serialize_message(Float64MultiArray(data=[0.0] * 4))) + 31  # + record
+    assert 6000 - len(got) <= CHUNK_SIZE // per_message + 1, len(got)
+    assert len(got) > 0
+
+
+def test_replay_publishes_with_the_original_timing(tmp_path):
+    src = GOLDEN[0]
+    bag = read_bag(src)
+    n_states = len(bag.on("/joint_states"))
+    span = (bag.on("/joint_states")[-1].log_time - bag.on("/joint_states")[0].log_time) * 1e-9
+    domain = fresh_domain()
+    probe = Probe(domain)
+    got: list[float] = []
+    probe.node.create_subscription(JointState, "/joint_states",
+                                   lambda m: got.append(time.monotonic()), 1000)
+    p = subprocess.Popen([str(BIN / "replay"), str(src), "--topics", "/joint_states",
+                          "--rate", "0.5"], env=ros_env(domain), stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    try:
+        probe.wait_for(lambda: p.poll() is not None and len(got) >= n_states, 60,
+                       "replay to finish")
+    finally:
+        if p.poll() is None:
+            p.kill()
+        out, err = p.communicate(timeout=10)
+        probe.close()
+    assert p.returncode == 0, err
+    assert len(got) == n_states
+    assert (got[-1] - got[0]) == pytest.approx(span / 0.5, rel=0.2)  # half speed: twice as long
+
+
+# --------------------------------------------------------------------------- bad bags
+def test_bad_bags_give_clear_errors_and_no_traceback(tmp_path):
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    junk = tmp_path / "junk"
+    junk.mkdir()
+    (junk / "x_0.mcap").write_bytes(b"not an mcap file at all")
+    trunc = tmp_path / "trunc"
+    trunc.mkdir()
+    src = read_bag(GOLDEN[0]).mcap_path.read_bytes()
+    (trunc / "trunc_0.mcap").write_bytes(src[:5])
+    cases = {empty: "not a bag", junk: "bad magic", trunc: "bad magic",
+             tmp_path / "missing": "neither a bag folder"}
+    for path, why in cases.items():
+        with pytest.raises(BagError, match=why):
+            read_bag(path)
+        for tool in ("replay", "report"):
+            r = subprocess.run([str(BIN / tool), str(path)], capture_output=True, text=True,
+                               timeout=60, env=ros_env(fresh_domain()))
+            assert r.returncode == 2 and why in r.stderr and "Traceback" not in r.stderr, \
+                (tool, r.stderr)
+    half = tmp_path / "half"
+    half.mkdir()
+    (half / "half_0.mcap").write_bytes(src[: len(src) // 2])
+    bag = read_bag(half)
+    assert bag.truncated and 0 < len(bag.messages) < len(read_bag(GOLDEN[0]).messages)
+
+
+def test_unknown_message_type_is_refused_by_replay(tmp_path, monkeypatch):
+    import motion_control.bag.writer as writer_mod
+
+    out = tmp_path / "alien"
+    monkeypatch.setattr(writer_mod, "full_text", lambda t: "float64 x\n")
+    with BagWriter(out) as w:
+        w.add_topic("/alien", "alien_msgs/msg/Thing")
+        w.write("/alien", b"\x00\x01\x00\x00" + b"\x00" * 8, 1)
+    r = subprocess.run([str(BIN / "replay"), str(out)], capture_output=True, text=True,
+                       timeout=60, env=ros_env(fresh_domain()))
+    assert r.returncode == 2 and "alien_msgs/msg/Thing" in r.stderr and \
+        "not installed" in r.stderr and "Traceback" not in r.stderr
+
+
+# --------------------------------------------------------------------------- replay into a controller
+@pytest.mark.parametrize("path", GOLDEN, ids=lambda p: p.name)
+def test_fresh_controller_reproduces_the_recorded_commands(path, tmp_path):
+    """Lockstep is deterministic, so the same states, trajectory and switch give the same
+    commands to rounding: 1e-9 N m is asserted (they agree to ~1e-12)."""
+    bag = read_bag(path)
+    commands, expected, log = replay(bag, tmp_path)
+    common = sorted(set(commands) & set(expected))
+    assert len(common) > 500
+    diff = max(np.abs(commands[s] - expected[s]).max() for s in common)
+    assert diff < 1e-9, diff
+    moving = max(np.abs(expected[s] - expected[common[0]]).max() for s in common)
+    assert moving > 1.0  # the commands did change over the run: the check has teeth
+    if "then" in path.name:
+        assert "law pid -> pd_plus" in log
+
+
+def test_replay_check_fails_when_a_gain_changes(tmp_path):
+    bag = read_bag(DATA / "inverse_dynamics")
+    commands, expected, _ = replay(bag, tmp_path, ("-p", "natural_frequency:=21.0"), limit=400)
+    common = sorted(set(commands) & set(expected))
+    diff = max(np.abs(commands[s] - expected[s]).max() for s in common)
+    assert diff > 1e-3, diff
+
+
+# --------------------------------------------------------------------------- report
+def test_report_writes_plots_and_a_table_per_law(tmp_path):
+    from motion_control.cli.report import make_report
+
+    out, table = make_report(DATA / "pid_then_pd_plus", tmp_path / "rep")
+    for name in ("joints.png", "error.png", "torque.png", "report.md"):
+        assert (out / name).stat().st_size > 1000 or name == "report.md"
+    rows = [r for r in table.splitlines() if r.startswith("| p")]
+    assert [r.split("|")[1].strip() for r in rows] == ["pid", "pd_plus"]
+    assert "pid" in (out / "report.md").read_text()
+    buf = io.BytesIO((out / "joints.png").read_bytes())
+    assert buf.read(8) == b"\x89PNG\r\n\x1a\n"

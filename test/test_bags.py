@@ -245,7 +245,7 @@ def test_unknown_message_type_is_refused_by_replay(tmp_path, monkeypatch):
         "not installed" in r.stderr and "Traceback" not in r.stderr
 
 
-# --------------------------------------------------------------------------- replay into a controller
+# ------------------------------------------------------------------ replay into a controller
 @pytest.mark.parametrize("path", GOLDEN, ids=lambda p: p.name)
 def test_fresh_controller_reproduces_the_recorded_commands(path, tmp_path):
     """Lockstep is deterministic, so the same states, trajectory and switch give the same

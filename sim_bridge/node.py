@@ -142,7 +142,13 @@ class SimNode(Node):
             with self._lock:
                 if self._stop.is_set():
                     return
-                self._tick_realtime()
+                try:
+                    self._tick_realtime()
+                except Exception as exc:  # noqa: BLE001
+                    if not self.context.ok():
+                        return  # Ctrl-C shut rclpy down under us: end quietly
+                    self.get_logger().error(f"realtime step failed: {exc}")
+                    return
             deadline += period
 
     def _publish_state(self) -> None:

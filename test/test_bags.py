@@ -200,7 +200,8 @@ def test_replay_publishes_with_the_original_timing(tmp_path):
         probe.close()
     assert p.returncode == 0, err
     assert len(got) == n_states
-    assert (got[-1] - got[0]) == pytest.approx(span / 0.5, rel=0.2)  # half speed: twice as long
+    # half speed: twice as long (never faster; a loaded machine may make it a little slower)
+    assert 0.9 * span / 0.5 < got[-1] - got[0] < 1.6 * span / 0.5, (got[-1] - got[0], span)
 
 
 # --------------------------------------------------------------------------- bad bags

@@ -340,8 +340,10 @@ def test_watchdog_stops_motion_when_states_go_stale_and_resumes(system):
     n_cmd = len(system.commands)
     system.probe.wait_for(lambda: system.latest_diag().get("watchdog") == "stale", 10,
                           "watchdog to report stale")
-    system.probe.wait_for(lambda: len(system.commands) > n_cmd + 3, 5, "safe commands")
-    assert all(c == [0.0] * 7 for c in system.commands[-3:])  # no motion commanded
+    # no motion commanded: the latest commands are all zero torque (the probe may still be
+    # draining the commands sent before the sim died, so wait for the zeros to arrive)
+    system.probe.wait_for(lambda: len(system.commands) > n_cmd + 5 and all(
+        c == [0.0] * 7 for c in system.commands[-5:]), 5, "zero-torque safe commands")
     system.start_sim()
     system.probe.wait_for(lambda: system.latest_diag().get("watchdog") == "ok", 20,
                           "watchdog to report ok again")

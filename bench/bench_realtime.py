@@ -38,7 +38,7 @@ def one_run(seconds: float, single: bool) -> dict[str, float]:
 
     def on_diag(m):
         for st in m.status:
-            if st.name.startswith("sim_bridge"):
+            if "sim_bridge:" in st.name:
                 sim.append({kv.key: kv.value for kv in st.values})
 
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)

@@ -90,7 +90,7 @@ def lockstep(seconds: float, executor: str, extra: list[str],
     seen: list[tuple[float, dict[str, str]]] = []
     def on_diag(m):
         for st in m.status:
-            if st.name.startswith("motion_controller"):
+            if "motion_controller:" in st.name:
                 seen.append((time.monotonic(), {kv.key: kv.value for kv in st.values}))
 
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)

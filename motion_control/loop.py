@@ -69,14 +69,19 @@ class ControlLoop:
         return out
 
     def _raise_non_finite(self, q, v, q_d, v_d, a_d) -> None:
-        for name, x in (("position", q), ("velocity", v)):
-            bad = np.flatnonzero(~np.isfinite(x))
-            if bad.size:
-                raise StateError(f"non-finite {name} at joint index {int(bad[0])}: "
-                                 f"{x[bad[0]]}; no command computed")
+        check_state(q, v)
         for name, x in (("reference position", q_d), ("reference velocity", v_d),
                         ("reference acceleration", a_d)):
             if not np.isfinite(x).all():
                 raise StateError(f"non-finite {name}; no command computed")
         raise StateError("the law's torque is not finite (state out of range?); "
                          "no command computed")
+
+
+def check_state(q: np.ndarray, v: np.ndarray) -> None:
+    """StateError naming the first non-finite position or velocity; nothing else happens."""
+    for name, x in (("position", q), ("velocity", v)):
+        bad = np.flatnonzero(~np.isfinite(x))
+        if bad.size:
+            raise StateError(f"non-finite {name} at joint index {int(bad[0])}: "
+                             f"{x[bad[0]]}; no command computed")

@@ -3,6 +3,7 @@ the reference and the checks live in ControlLoop, Reference and settings.build."
 
 from __future__ import annotations
 
+import math
 import time
 from collections import deque
 
@@ -19,7 +20,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from motion_control import settings
 from motion_control.errors import MotionControlError, StateError
-from motion_control.loop import ControlLoop
+from motion_control.loop import ControlLoop, check_state
 from motion_control.messages import stamp_to_sec, trajectory_points
 from motion_control.model import RobotModel
 from motion_control.robots import BUILTIN_ROBOTS
@@ -85,11 +86,13 @@ class ControllerNode(Node):
         self._period_us: deque[float] = deque(maxlen=5000)
         self._t_wall_prev: float | None = None
 
-        self._cmd_pub = self.create_publisher(Float64MultiArray, "/effort_controller/commands", 10)
+        # Relative names, as ros2_control's: /joint_states and /effort_controller/commands in
+        # the root namespace, /left/joint_states ... under __ns:=/left.
+        self._cmd_pub = self.create_publisher(Float64MultiArray, "effort_controller/commands", 10)
         self._ref_pub = self.create_publisher(JointState, "~/reference", 10)
         self._err_pub = self.create_publisher(JointState, "~/error", 10)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(JointState, "/joint_states", self._on_state, 10)
+        self.create_subscription(JointState, "joint_states", self._on_state, 10)
         self.create_subscription(JointTrajectory, "~/joint_trajectory", self._on_trajectory, 10)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.02, self._watchdog, clock=steady)
@@ -157,12 +160,18 @@ class ControllerNode(Node):
         try:
             q, v = self._state_vectors(msg)
             t = stamp_to_sec(msg.header.stamp)
+            if not math.isfinite(sum(q.tolist()) + sum(v.tolist())):
+                check_state(q, v)  # names the joint; nothing is reset or applied
+            if not math.isfinite(t):
+                raise StateError(f"state stamp {t} is not finite")
             if self.reference is None:
                 self._begin(q, "first state")
             elif self.stale:
                 self._begin(q, "states are back")
             elif self._t_prev is not None and t < self._t_prev:
-                self._begin(q, f"time went back ({self._t_prev:.3f} s -> {t:.3f} s)")
+                raise StateError(f"state stamped {t:.6f} s is older than the last one "
+                                 f"({self._t_prev:.6f} s); a restarted sim is taken up after "
+                                 f"state_timeout")
             dt = 0.0 if self._t_prev is None else min(t - self._t_prev, MAX_DT)
             q_d, v_d, a_d = self.reference.sample(t)
             tau = self.loop.step(q, v, q_d, v_d, a_d, dt)
@@ -259,7 +268,7 @@ class ControllerNode(Node):
 
     def diagnostics(self) -> DiagnosticStatus:
         """The control loop's health as one DiagnosticStatus."""
-        st = DiagnosticStatus(name="motion_controller: control loop",
+        st = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: control loop",
                               hardware_id=self.model.name)
         waiting = self._last_valid_wall is None
         st.level = DiagnosticStatus.WARN if (self.stale or waiting) else DiagnosticStatus.OK

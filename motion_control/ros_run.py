@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+import time
 from collections.abc import Callable, Sequence
 
 import rclpy
@@ -33,6 +34,16 @@ def executor_choice(args: Sequence[str] | None) -> str:
     return "events"
 
 
+def _shutting_down(grace: float = 0.5) -> bool:
+    """True if rclpy is shut down now or within ``grace`` s (a signal being handled)."""
+    end = time.monotonic() + grace
+    while time.monotonic() < end:
+        if not rclpy.ok():
+            return True
+        time.sleep(0.01)
+    return not rclpy.ok()
+
+
 def run(factories: Sequence[Callable[[], Node]], args: Sequence[str] | None = None,
         executor: str = "events") -> int:
     """Init rclpy with ``args`` (sys.argv: --ros-args), build nodes, spin until shut down."""
@@ -45,17 +56,26 @@ def run(factories: Sequence[Callable[[], Node]], args: Sequence[str] | None = No
         for f in factories:
             nodes.append(f())
             ex.add_node(nodes[-1])
+        errors: list[float] = []
         while rclpy.ok():
-            ex.spin_once(timeout_sec=SPIN_TIMEOUT)
+            try:
+                ex.spin_once(timeout_sec=SPIN_TIMEOUT)
+            except (KeyboardInterrupt, ExternalShutdownException):
+                raise
+            except Exception as exc:  # noqa: BLE001 - a callback failed: keep the node up
+                if _shutting_down():
+                    break  # the experimental EventsExecutor can raise while Ctrl-C stops it
+                now = time.monotonic()
+                errors = [t for t in errors if now - t < 1.0] + [now]
+                nodes[-1].get_logger().error(f"callback failed: {type(exc).__name__}: {exc}")
+                if len(errors) > 100:
+                    raise RuntimeError(f"callbacks keep failing: {exc}") from exc
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:  # noqa: BLE001 - one clear line, no traceback
-        if nodes and not rclpy.ok():
-            pass  # the experimental EventsExecutor can raise while SIGINT shuts it down
-        else:
-            name = nodes[-1].get_name() if nodes else "node"
-            print(f"[{name}] fatal: {type(exc).__name__}: {exc}", file=sys.stderr)
-            code = 1
+        name = nodes[-1].get_name() if nodes else "node"
+        print(f"[{name}] fatal: {type(exc).__name__}: {exc}", file=sys.stderr)
+        code = 1
     finally:
         # Order matters: an EventsExecutor left to the garbage collector at interpreter exit
         # can deadlock Fast DDS's participant teardown (seen: a sim hung after SIGTERM).

@@ -104,9 +104,9 @@ class SimNode(Node):
         self._t_state_wall = 0.0
         self._answered = True
         self._latency_us: deque[float] = deque(maxlen=20000)
-        self._state_pub = self.create_publisher(JointState, "/joint_states", 10)
+        self._state_pub = self.create_publisher(JointState, "joint_states", 10)  # ns-relative
         self._clock_pub = self.create_publisher(ClockMsg, "/clock", 10)
-        self.create_subscription(Float64MultiArray, "/effort_controller/commands",
+        self.create_subscription(Float64MultiArray, "effort_controller/commands",
                                  self._on_command, 10)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._lock = threading.Lock()  # the realtime thread and the command callback
@@ -242,7 +242,8 @@ class SimNode(Node):
               "steps": str(self.world.steps), "commands_rejected": str(self.rejected),
               "missed_periods": str(self.missed), "late_steps": str(self.late_steps),
               "latency_us_median": pct(50), "latency_us_p99": pct(99)}
-        return DiagnosticStatus(name="sim_bridge: simulator", hardware_id="pybullet",
+        return DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: simulator",
+                                hardware_id="pybullet",
                                 level=DiagnosticStatus.OK, message=self.mode,
                                 values=[KeyValue(key=k, value=v) for k, v in kv.items()])
 

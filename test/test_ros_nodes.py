@@ -78,7 +78,7 @@ class System:
 
     def _on_diag(self, msg):
         for st in msg.status:
-            if st.name.startswith("motion_controller"):
+            if "motion_controller:" in st.name:
                 self.diagnostics.append({kv.key: kv.value for kv in st.values})
 
     def start_sim(self, *args):
@@ -115,6 +115,7 @@ class System:
                             "the controller's trajectory subscription")
         # A writer can see the reader before the reader has matched the writer, and DDS then
         # drops the message: publish until the reference starts moving (3 tries, bounded).
+        self.probe.wait_for(lambda: bool(self.references), 20, "the controller's reference")
         for _ in range(3):
             before = list(self.references[-1].position) if self.references else None
             self.traj_pub.publish(msg)
@@ -324,6 +325,8 @@ def test_bad_messages_on_every_topic_leave_the_nodes_up_and_tracking(system):
     assert system.non_finite_commands == 0
     assert all(p.alive() for p in system.procs)
     ctl = system.procs[1].output()
+    assert "non-finite reference" not in ctl  # a bad state never reached the reference
+    assert "older than the last one" in ctl  # stamp-0 garbage did not restart the reference
     for why in ("lacks joints", "non-finite position", "positions, ", "names a joint twice",
                 "unknown joint names", "duplicate joint names", "strictly increasing",
                 "no joint names", "no points"):
@@ -425,6 +428,43 @@ def test_panda_params_file_runs_the_reduced_model_with_held_fingers(tmp_path):
         assert list(s.name)[-2:] == ["panda_finger_joint1", "panda_finger_joint2"]
         q0 = [0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8]
         np.testing.assert_allclose(s.position[:7], q0, atol=2e-3)  # held by inverse dynamics
+    finally:
+        outs = [(p.stop(), p.output()) for p in procs]
+        probe.close()
+    for code, out in outs:
+        assert code == 0 and "Traceback" not in out, out
+
+
+# --------------------------------------------------------------------------- namespaces
+def test_two_robots_in_two_namespaces_do_not_cross_talk(tmp_path):
+    """__ns:=/left and __ns:=/right on one domain: each controller drives its own sim."""
+    domain = fresh_domain()
+    probe = Probe(domain)
+    states: dict[str, list[JointState]] = {"left": [], "right": []}
+    pubs = {}
+    for ns in states:
+        probe.node.create_subscription(JointState, f"/{ns}/joint_states", states[ns].append, 100)
+        pubs[ns] = probe.node.create_publisher(JointTrajectory,
+                                               f"/{ns}/motion_controller/joint_trajectory", 10)
+    procs = [Proc(name, ["--ros-args", "--params-file", str(IIWA), "-r", f"__ns:=/{ns}",
+                         "-p", "publish_clock:=false"], domain, tmp_path)
+             for ns in states for name in ("sim", "controller")]
+    goals = {"left": Q0 + 0.2, "right": Q0 - 0.2}
+    try:
+        for ns in states:
+            probe.wait_for(lambda n=ns: states[n] and stamp(states[n][-1]) > 0.2, 60,
+                           f"{ns} running")
+            probe.wait_for(lambda n=ns: pubs[n].get_subscription_count() > 0, 20, f"{ns} sub")
+        probe.spin_for(0.3)
+        for ns, goal in goals.items():
+            pubs[ns].publish(JointTrajectory(joint_names=JOINTS, points=[JointTrajectoryPoint(
+                positions=goal.tolist(), time_from_start=Duration(sec=1))]))
+        t = {ns: stamp(states[ns][-1]) for ns in states}
+        for ns in states:
+            probe.wait_for(lambda n=ns: stamp(states[n][-1]) > t[n] + 1.5, 60, f"{ns} moved")
+        for ns, goal in goals.items():
+            s = states[ns][-1]
+            np.testing.assert_allclose(s.position[:7], goal, atol=2e-3, err_msg=ns)
     finally:
         outs = [(p.stop(), p.output()) for p in procs]
         probe.close()

@@ -470,3 +470,68 @@ def test_two_robots_in_two_namespaces_do_not_cross_talk(tmp_path):
         probe.close()
     for code, out in outs:
         assert code == 0 and "Traceback" not in out, out
+
+
+# --------------------------------------------------------------------------- process faults
+@pytest.mark.system_args(sim_args=("-p", "mode:=realtime"))
+def test_killed_controller_means_zero_torque_and_a_new_one_takes_over_without_a_jump(system):
+    system.wait_sim_time(0.5, timeout=30)
+    ctl = system.procs[1]
+    ctl.stop(signal.SIGKILL)
+    t_kill = system.sim_time()
+    # realtime: after command_timeout (0.1 s) the sim applies zero torque; the arm falls
+    system.wait_sim_time(t_kill + 0.6, timeout=10)
+    efforts = [list(s.effort[:7]) for s in system.states[-50:]]
+    assert all(e == [0.0] * 7 for e in efforts)
+    q_fallen = system.q()
+    assert np.abs(q_fallen - Q0).max() > 0.05  # no torque: gravity moved it
+    n_cmd, n_ref = len(system.commands), len(system.references)
+    system.start_controller()
+    system.probe.wait_for(lambda: len(system.commands) > n_cmd + 200, 30, "the new controller")
+    first_cmd = np.array(system.commands[n_cmd])
+    assert np.abs(first_cmd).max() <= 300.0  # bounded (it damps the fall: more than g(q))
+    # it holds where the arm is when it takes over, not where the old controller had held
+    first_ref = system.references[n_ref]
+    state = {stamp(s): s for s in system.states}[stamp(first_ref)]
+    np.testing.assert_allclose(first_ref.position, state.position[:7], atol=1e-12)
+    assert np.abs(np.array(first_ref.position) - Q0).max() > 0.05
+    t = system.sim_time()
+    system.wait_sim_time(t + 0.5, timeout=10)
+    q_new = system.q()
+    assert np.abs(q_new - Q0).max() > 0.05  # it did not jump back to the old hold
+    assert np.abs(q_new - system.q()).max() < 1e-3
+
+
+# --------------------------------------------------------------------------- parameter abuse
+def test_random_parameter_sets_are_applied_whole_or_refused(system):
+    import random
+
+    from rcl_interfaces.srv import GetParameters
+
+    rng = random.Random(7)
+    names = ["controller", "kp", "kv", "ki", "natural_frequency", "damping_ratio",
+             "effort_limit", "integral_limit", "state_timeout", "monitor_every", "no_such_param"]
+    values = [1, -1, 0, 2.5, -3.0, float("nan"), float("inf"), "pd", "pid_inverse_dynamics",
+              "nonsense", True, [1.0] * 7, [1.0] * 3, [-1.0] * 7, [5e5] * 7, [1e-9] * 7]
+    getter = system.probe.node.create_client(GetParameters, "/motion_controller/get_parameters")
+    system.wait_sim_time(0.2)
+    for _ in range(40):
+        change = {rng.choice(names): rng.choice(values)}
+        results = system.set_params(**change)
+        name, value = next(iter(change.items()))
+        found = system.probe.call(getter, GetParameters.Request(names=[name])).values
+        got = found[0] if found else None
+        fields = {1: "bool_value", 2: "integer_value", 3: "double_value", 4: "string_value"}
+        stored = (None if got is None or got.type not in (1, 2, 3, 4, 8) else
+                  list(got.double_array_value) if got.type == 8 else getattr(got,
+                                                                             fields[got.type]))
+        if results[0].successful:
+            assert stored == value or (isinstance(value, list) and stored == value), change
+        else:
+            assert results[0].reason, change  # refused with a reason
+            assert stored != value or (isinstance(value, float) and math.isnan(value)), change
+    # the law in force is always one that passed validation: the loop still holds
+    t = system.sim_time()
+    system.wait_sim_time(t + 0.3)
+    assert system.non_finite_commands == 0
+    assert all(p.alive() for p in system.procs)

@@ -283,3 +283,24 @@ def test_report_writes_plots_and_a_table_per_law(tmp_path):
     assert "pid" in (out / "report.md").read_text()
     buf = io.BytesIO((out / "joints.png").read_bytes())
     assert buf.read(8) == b"\x89PNG\r\n\x1a\n"
+
+
+def test_record_all_topics_stops_by_itself_after_max_duration(tmp_path):
+    domain = fresh_domain()
+    probe = Probe(domain)
+    pub = numbered_publisher(probe)
+    out = tmp_path / "all"
+    rec = Proc("record", ["-a", "-d", "3", "-o", str(out), "--quiet"], domain, tmp_path)
+    try:
+        t0 = time.monotonic()
+        probe.wait_for(lambda: pub.get_subscription_count() > 0, 30, "the recorder (-a)")
+        publish_numbers(probe, pub, 0, 300)
+        probe.wait_for(lambda: not rec.alive(), 20, "record to stop after --max-duration")
+        assert time.monotonic() - t0 < 15
+    finally:
+        code = rec.stop()
+        probe.close()
+    assert code == 0, rec.output()
+    got = recorded_numbers(out)
+    assert got == list(range(len(got))) and len(got) >= 290  # discovery may cost the first few
+    check_bag(out)

@@ -171,3 +171,33 @@ def test_pd_plus_torque_uses_the_christoffel_coriolis_matrix(iiwa):
         expected = (g.kp * (q_d - q) + g.kv * (v_d - v) + iiwa.mass_matrix(q) @ a_d + C @ v_d
                     + iiwa.gravity(q))
         np.testing.assert_allclose(law.torque(q, v, q_d, v_d, a_d, 0.001), expected, atol=1e-5)
+
+
+def test_world_injections_are_what_they_say(iiwa):
+    """Friction, disturbance and effort limit act as τ_joint = clamp(τ) + τ_d − b q̇ − f_c sign(q̇);
+    sensor noise is seeded and of the configured size."""
+    urdf = str(builtin_urdf_path("iiwa"))
+    q = np.array([0.0, 0.5, 0.0, -1.0, 0.0, 0.8, 0.0])
+    v = np.array([0.5, -0.4, 0.3, 0.2, -0.6, 0.7, -0.8])
+    tau = np.array([100.0, -400.0, 5.0, 350.0, 1.0, -2.0, 0.1])
+    b, fc, td, lim = 0.8, 0.3, np.array([1.0, 2.0, -1.0, 0.5, 0.0, 0.1, -0.2]), 300.0
+    cfg = WorldConfig(urdf, viscous_friction=b, coulomb_friction=fc, disturbance=td.tolist(),
+                      effort_limit=lim)
+    with World(cfg) as w:
+        w.reset(q, v)
+        w.step(tau)
+        _, v1 = w.true_state()
+        applied = np.clip(tau, -lim, lim)
+        np.testing.assert_array_equal(w.state()[2], applied)  # measured effort: the actuator's
+        expected = iiwa.forward_dynamics(q, v, applied + td - b * v - fc * np.sign(v))
+        np.testing.assert_allclose((v1 - v) / 0.001, expected, rtol=0, atol=1e-7)
+    noisy = [World(WorldConfig(urdf, initial_positions=q, position_noise=0.01,
+                               velocity_noise=0.1, seed=3)) for _ in range(2)]
+    try:
+        a = np.array([noisy[0].state()[0] - q for _ in range(2000)])
+        b2 = np.array([noisy[1].state()[0] - q for _ in range(2000)])
+        np.testing.assert_array_equal(a, b2)  # seeded: the same noise twice
+        assert a.std() == pytest.approx(0.01, rel=0.05) and abs(a.mean()) < 1e-3
+    finally:
+        for w in noisy:
+            w.close()

@@ -535,3 +535,15 @@ def test_random_parameter_sets_are_applied_whole_or_refused(system):
     system.wait_sim_time(t + 0.3)
     assert system.non_finite_commands == 0
     assert all(p.alive() for p in system.procs)
+
+
+@pytest.mark.system_args(ctl_args=("-p", "stale_command:=gravity"))
+def test_watchdog_gravity_hold_commands_g_of_the_last_state(system):
+    system.wait_sim_time(0.3)
+    q_last = system.q()
+    system.procs[0].stop(signal.SIGKILL)
+    g = RobotModel.from_builtin("iiwa").gravity(q_last)
+    system.probe.wait_for(lambda: len(system.commands) > 5 and np.allclose(
+        system.commands[-1], g, atol=1e-6), 10, "gravity-hold commands")
+    system.probe.wait_for(lambda: system.latest_diag().get("watchdog") == "stale", 5,
+                          "diagnostics to say stale")

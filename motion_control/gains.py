@@ -13,8 +13,9 @@ from motion_control.errors import GainError
 Scalars = float | int | Sequence[float] | np.ndarray
 
 
-def per_joint(name: str, value: Scalars, n: int) -> np.ndarray:
-    """A gain given as one value or one per joint, as an (n,) float vector."""
+def per_joint(name: str, value: Scalars, n: int, allow_inf: bool = False) -> np.ndarray:
+    """A gain given as one value or one per joint, as an (n,) float vector (NaN refused;
+    inf refused unless ``allow_inf``)."""
     try:
         arr = np.array(value, dtype=float).reshape(-1)
     except (TypeError, ValueError) as exc:
@@ -23,7 +24,7 @@ def per_joint(name: str, value: Scalars, n: int) -> np.ndarray:
         arr = np.full(n, arr[0])
     if arr.size != n:
         raise GainError(f"{name} has {arr.size} values; give 1 or {n} (one per joint)")
-    if not np.isfinite(arr).all():
+    if np.isnan(arr).any() or (not allow_inf and np.isinf(arr).any()):
         raise GainError(f"{name} has a non-finite value: {arr.tolist()}")
     return arr
 
@@ -95,15 +96,9 @@ def make_gains(
     bad = np.flatnonzero(ki_v < 0)
     if bad.size:
         raise GainError(f"ki[{int(bad[0])}] = {ki_v[bad[0]]:g} is negative: K_i must be >= 0")
-    try:
-        lim = np.array(integral_limit, dtype=float).reshape(-1)
-    except (TypeError, ValueError) as exc:
-        raise GainError(f"integral_limit must be a number or list, got {integral_limit!r}") from exc
-    if lim.size == 1:
-        lim = np.full(n, lim[0])
-    if lim.size != n or np.isnan(lim).any() or (lim <= 0).any():
-        raise GainError(f"integral_limit must be 1 or {n} positive values (inf: no limit), "
-                        f"got {lim.tolist()}")
+    lim = per_joint("integral_limit", integral_limit, n, allow_inf=True)
+    if (lim <= 0).any():
+        raise GainError(f"integral_limit must be positive (inf: no limit), got {lim.tolist()}")
     return Gains(kp_v, kv_v, ki_v, lim)
 
 

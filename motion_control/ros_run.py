@@ -34,6 +34,16 @@ def executor_choice(args: Sequence[str] | None) -> str:
     return "events"
 
 
+def wait_for_subscribers(node: Node, publishers, timeout: float) -> bool:
+    """Spin ``node`` until every publisher has a subscriber, at most ``timeout`` s."""
+    end = time.monotonic() + timeout
+    while not all(p.get_subscription_count() for p in publishers):
+        if time.monotonic() > end:
+            return False
+        rclpy.spin_once(node, timeout_sec=0.05)
+    return True
+
+
 def _shutting_down(grace: float = 0.5) -> bool:
     """True if rclpy is shut down now or within ``grace`` s (a signal being handled)."""
     end = time.monotonic() + grace

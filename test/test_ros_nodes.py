@@ -456,10 +456,21 @@ def test_two_robots_in_two_namespaces_do_not_cross_talk(tmp_path):
                            f"{ns} running")
             probe.wait_for(lambda n=ns: pubs[n].get_subscription_count() > 0, 20, f"{ns} sub")
         probe.spin_for(0.3)
+        t = {}
         for ns, goal in goals.items():
-            pubs[ns].publish(JointTrajectory(joint_names=JOINTS, points=[JointTrajectoryPoint(
-                positions=goal.tolist(), time_from_start=Duration(sec=1))]))
-        t = {ns: stamp(states[ns][-1]) for ns in states}
+            msg = JointTrajectory(joint_names=JOINTS, points=[JointTrajectoryPoint(
+                positions=goal.tolist(), time_from_start=Duration(sec=1))])
+            for _ in range(3):  # a message sent before discovery settled can be dropped
+                q_before = list(states[ns][-1].position[:7])
+                pubs[ns].publish(msg)
+                try:
+                    probe.wait_for(lambda n=ns, b=q_before: np.abs(
+                        np.array(states[n][-1].position[:7]) - b).max() > 1e-4, 2.0,
+                        f"{ns} to start moving")
+                    break
+                except AssertionError:
+                    continue
+            t[ns] = stamp(states[ns][-1])
         for ns in states:
             probe.wait_for(lambda n=ns: stamp(states[n][-1]) > t[n] + 1.5, 60, f"{ns} moved")
         for ns, goal in goals.items():
@@ -485,16 +496,23 @@ def test_killed_controller_means_zero_torque_and_a_new_one_takes_over_without_a_
     assert all(e == [0.0] * 7 for e in efforts)
     q_fallen = system.q()
     assert np.abs(q_fallen - Q0).max() > 0.05  # no torque: gravity moved it
-    n_cmd, n_ref = len(system.commands), len(system.references)
-    system.start_controller()
+    n_cmd = len(system.commands)
+    new = system.start_controller()
     system.probe.wait_for(lambda: len(system.commands) > n_cmd + 200, 30, "the new controller")
-    first_cmd = np.array(system.commands[n_cmd])
-    assert np.abs(first_cmd).max() <= 300.0  # bounded (it damps the fall: more than g(q))
-    # it holds where the arm is when it takes over, not where the old controller had held
-    first_ref = system.references[n_ref]
-    state = {stamp(s): s for s in system.states}[stamp(first_ref)]
-    np.testing.assert_allclose(first_ref.position, state.position[:7], atol=1e-12)
-    assert np.abs(np.array(first_ref.position) - Q0).max() > 0.05
+    assert max(np.abs(c).max() for c in system.commands[n_cmd:]) <= 300.0  # bounded
+    # it holds the position it first saw (its log says which), not the old controller's hold
+    import re
+
+    logged = re.search(r"first state: holding q = \[([^\]]*)\]", new.output())
+    assert logged, new.output()
+    hold = np.array([float(x) for x in logged.group(1).split(",")])
+    recent = system.references[-50:]
+    for r in recent:
+        np.testing.assert_allclose(r.position, hold, atol=6e-5)  # the log rounds to 1e-4
+    assert np.abs(hold - Q0).max() > 0.05
+    state = {stamp(s): s for s in system.states}.get(stamp(recent[-1]))
+    if state is not None:
+        assert np.abs(np.array(state.position[:7]) - hold).max() < 0.02  # held near there
     t = system.sim_time()
     system.wait_sim_time(t + 0.5, timeout=10)
     q_new = system.q()

@@ -16,6 +16,7 @@ import time
 
 from motion_control.bag.reader import BagError, read_bag
 from motion_control.cli.record import message_class
+from motion_control.ros_run import wait_for_subscribers
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -71,10 +72,12 @@ def main(argv: list[str] | None = None) -> int:
     pubs = {t: node.create_publisher(classes[t], t, qos) for t in topics}
     clock = node.create_publisher(Clock, "/clock", 10) if args.clock else None
     try:
-        end = time.monotonic() + args.wait
-        while time.monotonic() < end and not all(p.get_subscription_count() for p in
-                                                 pubs.values()):
-            rclpy.spin_once(node, timeout_sec=0.05)
+        if wait_for_subscribers(node, list(pubs.values()), args.wait):
+            # a writer sees a reader before the reader has matched it: let discovery settle,
+            # or the first messages are dropped (ros2 bag play has --delay for this)
+            end = time.monotonic() + 0.3
+            while time.monotonic() < end:
+                rclpy.spin_once(node, timeout_sec=0.05)
         while True:
             t_bag0, t_wall0 = messages[0].log_time, time.monotonic()
             for m in messages:

@@ -68,6 +68,8 @@ def main(argv: list[str] | None = None) -> int:
     from rclpy.utilities import remove_ros_args
     from trajectory_msgs.msg import JointTrajectory
 
+    from motion_control.ros_run import wait_for_subscribers
+
     argv = list(sys.argv if argv is None else argv)
     ap = argparse.ArgumentParser(prog="send_trajectory", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -96,10 +98,7 @@ def main(argv: list[str] | None = None) -> int:
     node = rclpy.create_node("send_trajectory")
     try:
         pub = node.create_publisher(JointTrajectory, args.topic, 10)
-        end = time.monotonic() + args.wait
-        while pub.get_subscription_count() == 0 and time.monotonic() < end:
-            rclpy.spin_once(node, timeout_sec=0.05)
-        if pub.get_subscription_count() == 0:
+        if not wait_for_subscribers(node, [pub], args.wait):
             print(f"send_trajectory: no subscriber on {pub.topic_name} after {args.wait} s",
                   file=sys.stderr)
             return 1

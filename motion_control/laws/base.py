@@ -73,3 +73,22 @@ class Integrator:
         np.maximum(v, self._lower, out=v)
         self.value = v
         return v
+
+
+class IntegratingLaw(ControlLaw):
+    """A law that keeps ∫e (clamped): K_i must be positive definite; reset() zeroes ∫e."""
+
+    integrates = True
+
+    def __init__(self, model: RobotModel, gains: Gains) -> None:
+        super().__init__(model, gains)
+        self.integral = Integrator(gains.integral_limit)
+
+    @classmethod
+    def check(cls, gains: Gains) -> None:
+        from motion_control.gains import require_integral
+
+        require_integral(gains, cls.name)
+
+    def reset(self) -> None:
+        self.integral.reset()

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from motion_control.gains import Gains, require_integral, routh_hurwitz
-from motion_control.laws.base import ControlLaw, Integrator, register
+from motion_control.gains import Gains, routh_hurwitz
+from motion_control.laws.base import ControlLaw, IntegratingLaw, register
 from motion_control.model import Mismatch, RobotModel
 
 
@@ -51,26 +51,18 @@ class ApproximateInverseDynamics(ControlLaw):
 
 
 @register
-class PIDInverseDynamics(ControlLaw):
+class PIDInverseDynamics(IntegratingLaw):
     """τ = M(q) y + C(q, q̇) q̇ + g(q),  y = q̈_d + K_v ė + K_p e + K_i ∫e.
 
     Closed loop e⃛ + K_v ë + K_p ė + K_i e = 0: Hurwitz iff K_i < K_p K_v (checked).
     """
 
     name = "pid_inverse_dynamics"
-    integrates = True
-
-    def __init__(self, model: RobotModel, gains: Gains) -> None:
-        super().__init__(model, gains)
-        self.integral = Integrator(gains.integral_limit)
 
     @classmethod
     def check(cls, gains: Gains) -> None:
-        require_integral(gains, cls.name)
+        super().check(gains)
         routh_hurwitz(gains.kp, gains.kv, gains.ki)
-
-    def reset(self) -> None:
-        self.integral.reset()
 
     def torque(self, q, v, q_d, v_d, a_d, dt):
         e = q_d - q

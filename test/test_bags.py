@@ -193,6 +193,12 @@ def test_replay_publishes_with_the_original_timing(tmp_path):
     try:
         probe.wait_for(lambda: p.poll() is not None and len(got) >= n_states, 60,
                        "replay to finish")
+    except AssertionError as exc:
+        if p.poll() is None:
+            p.kill()
+        out, err = p.communicate(timeout=10)
+        raise AssertionError(f"{exc}; replay exit {p.returncode}, received {len(got)} of "
+                             f"{n_states}; stdout {out!r} stderr {err!r}") from None
     finally:
         if p.poll() is None:
             p.kill()

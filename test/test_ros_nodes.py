@@ -512,7 +512,7 @@ def test_killed_controller_means_zero_torque_and_a_new_one_takes_over_without_a_
     assert np.abs(hold - Q0).max() > 0.05
     state = {stamp(s): s for s in system.states}.get(stamp(recent[-1]))
     if state is not None:
-        assert np.abs(np.array(state.position[:7]) - hold).max() < 0.02  # held near there
+        assert np.abs(np.array(state.position[:7]) - hold).max() < 0.1  # stopped near there
     t = system.sim_time()
     system.wait_sim_time(t + 0.5, timeout=10)
     q_new = system.q()

@@ -471,11 +471,14 @@ def test_two_robots_in_two_namespaces_do_not_cross_talk(tmp_path):
                 except AssertionError:
                     continue
             t[ns] = stamp(states[ns][-1])
-        for ns in states:
-            probe.wait_for(lambda n=ns: stamp(states[n][-1]) > t[n] + 1.5, 60, f"{ns} moved")
+        # each arm reaches its own goal (a crossed command would send it to the other's); a
+        # retried trajectory may be delivered late and restart the 1 s motion, so wait for it
         for ns, goal in goals.items():
-            s = states[ns][-1]
-            np.testing.assert_allclose(s.position[:7], goal, atol=2e-3, err_msg=ns)
+            probe.wait_for(lambda n=ns, g=goal: stamp(states[n][-1]) > t[n] + 1.0 and np.abs(
+                np.array(states[n][-1].position[:7]) - g).max() < 2e-3, 60, f"{ns} at its goal")
+        for ns in goals:
+            other = goals["right" if ns == "left" else "left"]
+            assert np.abs(np.array(states[ns][-1].position[:7]) - other).max() > 0.3
     finally:
         outs = [(p.stop(), p.output()) for p in procs]
         probe.close()

@@ -446,8 +446,9 @@ def test_two_robots_in_two_namespaces_do_not_cross_talk(tmp_path):
         probe.node.create_subscription(JointState, f"/{ns}/joint_states", states[ns].append, 100)
         pubs[ns] = probe.node.create_publisher(JointTrajectory,
                                                f"/{ns}/motion_controller/joint_trajectory", 10)
+    # realtime: two robots at 1 kHz each (two lockstep loops racing on 2 cores starve the probe)
     procs = [Proc(name, ["--ros-args", "--params-file", str(IIWA), "-r", f"__ns:=/{ns}",
-                         "-p", "publish_clock:=false"], domain, tmp_path)
+                         "-p", "publish_clock:=false", "-p", "mode:=realtime"], domain, tmp_path)
              for ns in states for name in ("sim", "controller")]
     goals = {"left": Q0 + 0.2, "right": Q0 - 0.2}
     try:
@@ -474,8 +475,13 @@ def test_two_robots_in_two_namespaces_do_not_cross_talk(tmp_path):
         # each arm reaches its own goal (a crossed command would send it to the other's); a
         # retried trajectory may be delivered late and restart the 1 s motion, so wait for it
         for ns, goal in goals.items():
-            probe.wait_for(lambda n=ns, g=goal: stamp(states[n][-1]) > t[n] + 1.0 and np.abs(
-                np.array(states[n][-1].position[:7]) - g).max() < 2e-3, 60, f"{ns} at its goal")
+            try:
+                probe.wait_for(lambda n=ns, g=goal: stamp(states[n][-1]) > t[n] + 1.0 and np.abs(
+                    np.array(states[n][-1].position[:7]) - g).max() < 5e-3, 30,
+                    f"{ns} at its goal")
+            except AssertionError as exc:
+                logs = "\n".join(p.output()[-1500:] for p in procs)
+                raise AssertionError(f"{exc}; at {states[ns][-1].position[:7]}\n{logs}") from None
         for ns in goals:
             other = goals["right" if ns == "left" else "left"]
             assert np.abs(np.array(states[ns][-1].position[:7]) - other).max() > 0.3

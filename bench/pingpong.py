@@ -77,6 +77,8 @@ def main() -> int:
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
         return 0
     finally:
+        ex.remove_node(node)  # an EventsExecutor left to the GC can deadlock Fast DDS
+        ex.shutdown(timeout_sec=1.0)
         node.destroy_node()
         rclpy.try_shutdown()
 

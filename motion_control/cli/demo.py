@@ -196,6 +196,8 @@ def run_ros(args) -> int:
     except KeyboardInterrupt:
         return 130
     finally:
+        executor.remove_node(node)  # an EventsExecutor left to the GC can deadlock Fast DDS
+        executor.shutdown(timeout_sec=1.0)
         node.destroy_node()
         rclpy.try_shutdown()
         stop(procs)

@@ -93,6 +93,10 @@ def main(argv: list[str] | None = None) -> int:
                 pubs[m.topic].publish(m.data)
             if not args.loop:
                 break
+        from rclpy.duration import Duration
+
+        for pub in pubs.values():  # a writer destroyed early drops its unacknowledged samples
+            pub.wait_for_all_acked(Duration(seconds=2.0))
         print(f"replay: published {len(messages)} messages on {len(pubs)} topics")
         return 0
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
 import yaml
@@ -102,10 +101,14 @@ def main(argv: list[str] | None = None) -> int:
             print(f"send_trajectory: no subscriber on {pub.topic_name} after {args.wait} s",
                   file=sys.stderr)
             return 1
+        from rclpy.duration import Duration
+
         pub.publish(to_message(names, points))
-        end = time.monotonic() + 0.5  # let the reliable writer deliver before we leave
-        while time.monotonic() < end:
-            rclpy.spin_once(node, timeout_sec=0.05)
+        # a writer destroyed before the reader acknowledged drops the sample
+        if not pub.wait_for_all_acked(Duration(seconds=5.0)):
+            print("send_trajectory: the trajectory was not acknowledged within 5 s",
+                  file=sys.stderr)
+            return 1
         print(f"sent {len(points)} points for {names} on {pub.topic_name}")
         return 0
     except KeyboardInterrupt:

@@ -17,7 +17,7 @@ import rclpy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from motion_control.ros_run import make_executor
+from motion_control.ros_run import close, make_executor
 
 NAMES = [f"j{i}" for i in range(7)]
 
@@ -77,10 +77,7 @@ def main() -> int:
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
         return 0
     finally:
-        ex.remove_node(node)  # an EventsExecutor left to the GC can deadlock Fast DDS
-        ex.shutdown(timeout_sec=1.0)
-        node.destroy_node()
-        rclpy.try_shutdown()
+        close(ex, [node])
 
 
 if __name__ == "__main__":

@@ -87,18 +87,23 @@ def run(factories: Sequence[Callable[[], Node]], args: Sequence[str] | None = No
         print(f"[{name}] fatal: {type(exc).__name__}: {exc}", file=sys.stderr)
         code = 1
     finally:
-        # Order matters: an EventsExecutor left to the garbage collector at interpreter exit
-        # can deadlock Fast DDS's participant teardown (seen: a sim hung after SIGTERM).
-        if ex is not None:
-            for n in nodes:
-                ex.remove_node(n)
-            ex.shutdown(timeout_sec=1.0)
-            del ex
-        for n in nodes:
-            n.destroy_node()
-        nodes.clear()
-        rclpy.try_shutdown()
+        close(ex, nodes)
     return code
+
+
+def close(executor, nodes: Sequence[Node]) -> None:
+    """Shut the executor down, then destroy the nodes, then rclpy.
+
+    Order matters: an EventsExecutor left to the garbage collector at interpreter exit can
+    deadlock Fast DDS's participant teardown (seen: a sim hung after SIGTERM).
+    """
+    if executor is not None:
+        for n in nodes:
+            executor.remove_node(n)
+        executor.shutdown(timeout_sec=1.0)
+    for n in nodes:
+        n.destroy_node()
+    rclpy.try_shutdown()
 
 
 class Throttle:

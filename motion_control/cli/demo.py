@@ -122,7 +122,7 @@ def run_ros(args) -> int:
     import rclpy
 
     from motion_control.model import RobotModel
-    from motion_control.ros_run import make_executor
+    from motion_control.ros_run import close, make_executor
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -196,10 +196,7 @@ def run_ros(args) -> int:
     except KeyboardInterrupt:
         return 130
     finally:
-        executor.remove_node(node)  # an EventsExecutor left to the GC can deadlock Fast DDS
-        executor.shutdown(timeout_sec=1.0)
-        node.destroy_node()
-        rclpy.try_shutdown()
+        close(executor, [node])
         stop(procs)
     report = table(segments)
     (out / "demo_table.md").write_text(report + "\n")

@@ -114,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
     from rclpy.utilities import remove_ros_args
 
     from motion_control.bag.writer import BagWriter
-    from motion_control.ros_run import make_executor
+    from motion_control.ros_run import close, make_executor
 
     argv = list(sys.argv if argv is None else argv)
     ap = argparse.ArgumentParser(prog="record", description=__doc__,
@@ -160,12 +160,8 @@ def main(argv: list[str] | None = None) -> int:
         if rclpy.ok():
             print(f"\nrecord: {type(exc).__name__}: {exc}", file=sys.stderr)
     finally:
-        executor.remove_node(node)
-        executor.shutdown(timeout_sec=1.0)
-        del executor
         writer.close()
-        node.destroy_node()
-        rclpy.try_shutdown()
+        close(executor, [node])
     if not args.quiet:
         print(f"\r[record] {rec.progress()}", file=sys.stderr)
     print(f"record: {writer.message_count} messages in {out}/")

@@ -31,6 +31,11 @@ THROTTLE = 1.0  # s between repeats of one log line about bad input
 MAX_DT = 0.1  # s; a longer gap between states does not feed the integrator
 
 
+def _check_stamp(t: float) -> None:
+    if not math.isfinite(t):
+        raise StateError(f"state stamp {t} is not finite")
+
+
 class ControllerNode(Node):
     """The motion_controller node."""
 
@@ -113,20 +118,23 @@ class ControllerNode(Node):
                 return SetParametersResult(successful=False,
                                            reason=f"state_timeout must be a positive float, "
                                                   f"got {p.value!r}")
-            if p.name == "monitor_every":
-                if not (isinstance(p.value, int) and not isinstance(p.value, bool)
-                        and p.value >= 1):
-                    return SetParametersResult(
-                        successful=False, reason=f"monitor_every must be an integer >= 1, "
-                                                 f"got {p.value!r}")
-                self._monitor_every = p.value
+            if p.name == "monitor_every" and not (
+                    isinstance(p.value, int) and not isinstance(p.value, bool) and p.value >= 1):
+                return SetParametersResult(
+                    successful=False, reason=f"monitor_every must be an integer >= 1, "
+                                             f"got {p.value!r}")
+        monitor = [p.value for p in params if p.name == "monitor_every"]
         if not changes:
+            if monitor:
+                self._monitor_every = monitor[-1]
             return SetParametersResult(successful=True)
         try:
             built = settings.build(self.model, {**self._values, **changes})
         except MotionControlError as exc:
             self.get_logger().warn(f"refused {changes}: {exc}")
             return SetParametersResult(successful=False, reason=str(exc))
+        if monitor:  # only now: a refused request changes nothing
+            self._monitor_every = monitor[-1]
         old = self.loop.law.name
         self._values.update(changes)
         self.loop.set_law(built.law)  # bumpless: the reference goes on, integrators restart
@@ -160,18 +168,18 @@ class ControllerNode(Node):
         try:
             q, v = self._state_vectors(msg)
             t = stamp_to_sec(msg.header.stamp)
-            if not math.isfinite(sum(q.tolist()) + sum(v.tolist())):
-                check_state(q, v)  # names the joint; nothing is reset or applied
-            if not math.isfinite(t):
-                raise StateError(f"state stamp {t} is not finite")
-            if self.reference is None:
-                self._begin(q, "first state")
-            elif self.stale:
-                self._begin(q, "states are back")
+            # On the normal path loop.step refuses a non-finite state; off it, check first,
+            # so the log names the NaN and a reset never holds one.
+            if self.reference is None or self.stale:
+                check_state(q, v)
+                _check_stamp(t)
+                self._begin(q, "first state" if self.reference is None else "states are back")
             elif self._t_prev is not None and t < self._t_prev:
+                check_state(q, v)
                 raise StateError(f"state stamped {t:.6f} s is older than the last one "
                                  f"({self._t_prev:.6f} s); a restarted sim is taken up after "
                                  f"state_timeout")
+            _check_stamp(t)
             dt = 0.0 if self._t_prev is None else min(t - self._t_prev, MAX_DT)
             q_d, v_d, a_d = self.reference.sample(t)
             tau = self.loop.step(q, v, q_d, v_d, a_d, dt)

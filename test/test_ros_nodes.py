@@ -574,3 +574,26 @@ def test_watchdog_gravity_hold_commands_g_of_the_last_state(system):
         system.commands[-1], g, atol=1e-6), 10, "gravity-hold commands")
     system.probe.wait_for(lambda: system.latest_diag().get("watchdog") == "stale", 5,
                           "diagnostics to say stale")
+
+
+def test_a_refused_request_changes_nothing_not_even_monitor_every():
+    """set_parameters_atomically with one bad value refuses the whole request."""
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from motion_control.node import ControllerNode
+
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx, domain_id=fresh_domain(),
+               args=["x", "--ros-args", "--params-file", str(IIWA)])
+    node = ControllerNode(context=ctx)
+    try:
+        res = node.set_parameters_atomically([Parameter("monitor_every", value=5),
+                                              Parameter("kp", value=[1.0, 2.0])])
+        assert not res.successful and "kp has 2 values" in res.reason
+        assert node._monitor_every == 1 and node.get_parameter("monitor_every").value == 1
+        assert node.set_parameters_atomically([Parameter("monitor_every", value=5)]).successful
+        assert node._monitor_every == 5
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)

@@ -34,6 +34,26 @@ class Mismatch:
     drop_coriolis: bool = False
 
 
+def physically_valid(inertia: np.ndarray) -> bool:
+    """True when the principal moments λ (of the (3, 3) inertia about the CoM) are ≥ 0 and
+    satisfy the triangle inequalities λ_i + λ_j ≥ λ_k, as every rigid body's do."""
+    lam = np.linalg.eigvalsh(0.5 * (inertia + inertia.T))
+    return bool(lam[0] >= 0 and lam[0] + lam[1] >= lam[2] * (1 - 1e-12))
+
+
+def zero_invalid_inertias(model: pin.Model) -> list[str]:
+    """Zero the rotational inertia of bodies whose URDF inertia no rigid body can have (mass and
+    centre of mass kept), as pybullet's URDF importer does ("Bad inertia tensor properties"), so
+    the model equals the simulated plant. Returns the names of the joints whose body changed."""
+    changed = []
+    for i in range(1, model.njoints):
+        body = model.inertias[i]
+        if not physically_valid(body.inertia):
+            model.inertias[i] = pin.Inertia(body.mass, body.lever, np.zeros((3, 3)))
+            changed.append(model.names[i])
+    return changed
+
+
 class RobotModel:
     """A Pinocchio model of the controlled joints of an arm, with its limits.
 
@@ -42,6 +62,8 @@ class RobotModel:
         joint_names: controlled joints in model order, length n.
         effort_limit, velocity_limit, lower, upper: URDF limits, shape (n,).
         urdf: the URDF text the model was built from.
+        zeroed_inertias: joints whose body's URDF inertia was physically impossible and was
+            zeroed as pybullet does (xarm6: joint2, joint3).
     """
 
     def __init__(
@@ -85,6 +107,7 @@ class RobotModel:
         }
         self.model = pin.buildReducedModel(full, lock_ids, q_lock) if lock_ids else full
         self.model.gravity.linear = np.array([0.0, 0.0, -GRAVITY])
+        self.zeroed_inertias = zero_invalid_inertias(self.model)
         self.data = self.model.createData()
         self.urdf = urdf
         self.name = name or self.model.name

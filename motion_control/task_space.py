@@ -1,4 +1,5 @@
-"""Task-space building blocks (no rclpy): orientation errors, Euler rates, damped inverses.
+"""Task-space building blocks (no rclpy): orientation errors, Euler rates, SO(3) Jacobians,
+damped inverses.
 
 Conventions: rotations are (3, 3) arrays, R the end-effector's and R_d the desired one, both in
 the base frame. The seed's three orientation errors (its "Remark on Computation of Error"):
@@ -11,6 +12,9 @@ For a small error all agree to first order, the quaternion one at half scale (si
 
 from __future__ import annotations
 
+import math
+
+import eigenpy
 import numpy as np
 import pinocchio as pin
 
@@ -39,6 +43,55 @@ def euler_zyx_rate_matrix(phi: np.ndarray) -> np.ndarray:
                      [1.0, 0.0, -st]])
 
 
+def euler_zyx_rates(phi: np.ndarray, omega: np.ndarray) -> np.ndarray:
+    """φ̇ = E(φ)⁻¹ ω (3,): ψ̇ = ω_z + tanθ (cψ ω_x + sψ ω_y), θ̇ = −sψ ω_x + cψ ω_y,
+    ϕ̇ = (cψ ω_x + sψ ω_y) / cosθ. Singular at cosθ = 0 (the representation singularity)."""
+    psi, theta = float(phi[0]), float(phi[1])
+    cp, sp = math.cos(psi), math.sin(psi)
+    wx, wy, wz = float(omega[0]), float(omega[1]), float(omega[2])
+    u = (cp * wx + sp * wy) / math.cos(theta)
+    return np.array([wz + math.sin(theta) * u, -sp * wx + cp * wy, u])
+
+
+def euler_zyx_rate_matrix_dot(phi: np.ndarray, phidot: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Ė(φ, φ̇) x (3,) = (ψ̇ ∂E/∂ψ + θ̇ ∂E/∂θ) x, the time derivative of E applied to x."""
+    psi, theta = float(phi[0]), float(phi[1])
+    dpsi, dtheta = float(phidot[0]), float(phidot[1])
+    cp, sp, ct, st = math.cos(psi), math.sin(psi), math.cos(theta), math.sin(theta)
+    x1, x2 = float(x[1]), float(x[2])
+    return np.array([dpsi * (-cp * x1 - sp * ct * x2) - dtheta * cp * st * x2,
+                     dpsi * (-sp * x1 + cp * ct * x2) - dtheta * sp * st * x2,
+                     -dtheta * ct * x2])
+
+
+def so3_right_jacobian_dot(r: np.ndarray, rdot: np.ndarray) -> np.ndarray:
+    """d/dt(J_r(r)) ṙ (3,) for J_r(r) = I − a(θ)[r] + b(θ)[r]² (pin.Jexp3), θ = |r|,
+    a = (1 − cosθ)/θ², b = (θ − sinθ)/θ³; so that ω̇_b = J_r r̈ + this, for R = Exp(r).
+
+    d/dt(J_r) ṙ = −ȧ [r] ṙ + ḃ [r]² ṙ + b [ṙ][r] ṙ   ([ṙ]ṙ = 0), ȧ = a'θ̇, ḃ = b'θ̇,
+    a' = (θ sinθ − 2(1 − cosθ))/θ³, b' = (θ(1 − cosθ) − 3(θ − sinθ))/θ⁴; series below 1e-3.
+    """
+    theta = float(np.sqrt(r @ r))
+    rr = r @ rdot
+    if theta < 1e-3:  # a ≈ 1/2 − θ²/24, b ≈ 1/6 − θ²/120: a'θ̇ ≈ −rr/12, b'θ̇ ≈ −rr/60
+        da, db, b = -rr / 12.0, -rr / 60.0, 1.0 / 6.0 - theta**2 / 120.0
+    else:
+        c, s = math.cos(theta), math.sin(theta)
+        dtheta = rr / theta
+        da = (theta * s - 2.0 * (1.0 - c)) / theta**3 * dtheta
+        db = (theta * (1.0 - c) - 3.0 * (theta - s)) / theta**4 * dtheta
+        b = (theta - s) / theta**3
+    rxd = cross(r, rdot)
+    return -da * rxd + db * cross(r, rxd) + b * cross(rdot, rxd)
+
+
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a × b (3,); np.cross costs ~50 µs per call here, this ~1 µs."""
+    a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
+    b0, b1, b2 = float(b[0]), float(b[1]), float(b[2])
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
 def wrap_angle(a: np.ndarray) -> np.ndarray:
     """Angles wrapped to (−π, π]."""
     return -((-np.asarray(a) + np.pi) % (2 * np.pi) - np.pi)
@@ -64,6 +117,43 @@ def error_quaternion(R: np.ndarray, R_d: np.ndarray, frame: str = "ee") -> np.nd
     if quat.w < 0:  # q and −q are one rotation: take the shorter way round
         v = -v
     return v if frame == "ee" else R @ v
+
+
+_LLT_OK = eigenpy.ComputationInfo.Success
+
+
+def manipulability_damping(w: float, threshold: float, damping: float) -> float:
+    """λ² = λ_max² (1 − w/w₀)² below the manipulability threshold w₀, else 0 (Nakamura and
+    Hanafusa's rule): the exact inverse away from singularities, bounded near them."""
+    if w >= threshold:
+        return 0.0
+    return damping**2 * (1.0 - w / threshold) ** 2
+
+
+def manipulability(A: np.ndarray) -> tuple[float, eigenpy.LLT]:
+    """w = sqrt(det A) for A = J Jᵀ (m, m) (Yoshikawa's manipulability), as the product of the
+    Cholesky diagonal; a factorisation that fails (A singular to rounding) counts as w = 0.
+    Returns w and the factorisation."""
+    llt = eigenpy.LLT(A)
+    w = math.prod(llt.matrixL().diagonal().tolist()) if llt.info() == _LLT_OK else 0.0
+    return w, llt
+
+
+def damped_solve(A: np.ndarray, b: np.ndarray, threshold: float,
+                 damping: float) -> tuple[np.ndarray, float, float]:
+    """x = (A + λ² I)⁻¹ b for A = J Jᵀ (m, m) symmetric positive semi-definite, with λ² from
+    ``manipulability_damping``; returns (x (m,), w = sqrt(det A), λ²)."""
+    w, llt = manipulability(A)
+    lam2 = manipulability_damping(w, threshold, damping)
+    if lam2 > 0.0:
+        llt = eigenpy.LLT(A + lam2 * np.eye(A.shape[0]))
+    return llt.solve(b), w, lam2
+
+
+def spd_solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """x = A⁻¹ b for A (m, m) symmetric positive definite (Cholesky; ~4x faster than numpy's
+    solve at m = 6)."""
+    return eigenpy.LLT(A).solve(b)
 
 
 def damped_pinv(J: np.ndarray, damping: float) -> np.ndarray:

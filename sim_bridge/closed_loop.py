@@ -6,6 +6,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
 
 from sim_bridge.world import World
 
@@ -70,3 +71,62 @@ def sinusoid(center: np.ndarray, amplitude: np.ndarray, frequency: float) -> Ref
         return center + amplitude * s, amplitude * w * c, -amplitude * w**2 * s
 
     return ref
+
+
+TaskRefFn = Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]]
+
+
+@dataclass
+class TaskRun:
+    """A recorded task-space run: t (K,); q, v, tau (K, n); T_d, T (K, 4, 4) desired and
+    measured poses; V_d (K, 6); error, error_rate (K, 6) as the law computed them;
+    manipulability (K,)."""
+
+    t: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    tau: np.ndarray
+    T_d: np.ndarray
+    T: np.ndarray
+    V_d: np.ndarray
+    error: np.ndarray
+    error_rate: np.ndarray
+    manipulability: np.ndarray
+
+    @property
+    def position_error(self) -> np.ndarray:
+        """|p_d − p| (K,), metres."""
+        return np.linalg.norm(self.T_d[:, :3, 3] - self.T[:, :3, 3], axis=1)
+
+    @property
+    def rotation_error(self) -> np.ndarray:
+        """Angle of Rᵀ R_d (K,), radians."""
+        Re = np.einsum("kji,kjl->kil", self.T[:, :3, :3], self.T_d[:, :3, :3])
+        return np.array([np.linalg.norm(pin.log3(r)) for r in Re])
+
+
+def run_task(world: World, loop, reference: TaskRefFn, duration: float) -> TaskRun:
+    """Step a task-law ``loop`` against ``world`` for ``duration`` s; reference(t) gives
+    (T_d (4, 4), V_d (6,), A_d (6,)) in the base frame."""
+    dt = world.config.time_step
+    steps = int(round(duration / dt))
+    n = world.n
+    law = loop.law
+    rec = {"q": np.empty((steps, n)), "v": np.empty((steps, n)), "tau": np.empty((steps, n)),
+           "T_d": np.empty((steps, 4, 4)), "T": np.empty((steps, 4, 4)),
+           "V_d": np.empty((steps, 6)), "error": np.empty((steps, 6)),
+           "error_rate": np.empty((steps, 6)), "manipulability": np.empty(steps)}
+    t = np.empty(steps)
+    for k in range(steps):
+        tk = world.time
+        q, v, _ = world.state()
+        T_d, V_d, A_d = reference(tk)
+        tau = loop.step(q, v, T_d, V_d, A_d, dt)
+        rec["T"][k] = law.pose(q)
+        world.step(tau)
+        t[k] = tk
+        rec["q"][k], rec["v"][k], rec["tau"][k] = q, v, tau
+        rec["T_d"][k], rec["V_d"][k] = T_d, V_d
+        rec["error"][k], rec["error_rate"][k] = law.error, law.error_rate
+        rec["manipulability"][k] = law.manipulability
+    return TaskRun(t=t, **rec)

@@ -22,7 +22,7 @@ def random_states(model, count, seed):
         yield q, rng.normal(size=model.n) * 2, rng.normal(size=model.n) * 3
 
 
-@pytest.mark.parametrize("robot", ["iiwa", "panda"])
+@pytest.mark.parametrize("robot", ["iiwa", "panda", "xarm6"])
 def test_model_matches_pybullet_mass_matrix_and_inverse_dynamics(robot):
     full = RobotModel(RobotModel.from_builtin(robot).urdf)  # every movable joint, as pybullet
     with World(WorldConfig(str(builtin_urdf_path(robot)), joints=full.joint_names)) as w:
@@ -35,14 +35,16 @@ def test_model_matches_pybullet_mass_matrix_and_inverse_dynamics(robot):
             np.testing.assert_allclose(full.inverse_dynamics(q, v, a), tau_b, rtol=0, atol=TOL)
 
 
-@pytest.mark.parametrize(("robot", "fingers_held", "rtol"),
-                         [("iiwa", False, 0), ("panda", False, 0), ("panda", True, 1e-3)])
-def test_one_pybullet_step_accelerates_as_the_model_says(robot, fingers_held, rtol):
+@pytest.mark.parametrize(("robot", "fingers_held", "rtol", "tau_scale"),
+                         [("iiwa", False, 0, 5.0), ("panda", False, 0, 5.0),
+                          ("panda", True, 1e-3, 5.0), ("xarm6", False, 0, 0.5)])
+def test_one_pybullet_step_accelerates_as_the_model_says(robot, fingers_held, rtol, tau_scale):
     """The plant is the model: (q̇₁ − q̇₀)/dt = M⁻¹(τ − h) after one semi-implicit Euler step.
 
     With every joint torque-controlled the agreement is to rounding. With the panda fingers held
     by pybullet's position motor (a stiff but compliant constraint) against the reduced model
-    with the fingers rigid, it is to ~1e-5 relative; 1e-3 is asserted.
+    with the fingers rigid, it is to ~1e-5 relative; 1e-3 is asserted. The xarm6 wrist
+    (4.5e-5 kg m²) gets smaller torques: pybullet caps joint speed at 100 rad/s.
     """
     model = RobotModel.from_builtin(robot)
     if not fingers_held:
@@ -50,7 +52,7 @@ def test_one_pybullet_step_accelerates_as_the_model_says(robot, fingers_held, rt
     with World(WorldConfig(str(builtin_urdf_path(robot)), joints=model.joint_names)) as w:
         rng = np.random.default_rng(2)
         for q, v, _ in random_states(model, 20, seed=3):
-            tau = rng.normal(size=model.n) * 5
+            tau = rng.normal(size=model.n) * tau_scale
             w.reset(q, v)
             w.step(tau)
             _, v1 = w.true_state()
@@ -201,3 +203,11 @@ def test_world_injections_are_what_they_say(iiwa):
     finally:
         for w in noisy:
             w.close()
+
+
+def test_xarm6_impossible_urdf_inertias_are_zeroed_like_pybullet():
+    """link2 and link3 of the xarm6 URDF break the triangle inequality of principal moments;
+    pybullet zeroes them, so the model must too (else M differs by ~3e-2)."""
+    model = RobotModel.from_builtin("xarm6")
+    assert model.zeroed_inertias == ["joint2", "joint3"]
+    assert RobotModel.from_builtin("iiwa").zeroed_inertias == []

@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 from builtin_interfaces.msg import Time
-from trajectory_msgs.msg import JointTrajectory
+from geometry_msgs.msg import Pose, Twist
+from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
+from motion_control.errors import TrajectoryError
+from motion_control.task_trajectory import TaskPoint, unit_quaternion_matrix
 from motion_control.trajectory import Point
 
 
@@ -24,3 +28,56 @@ def trajectory_points(msg: JointTrajectory) -> list[Point]:
     """The message's points as Points (validation happens in trajectory.validate)."""
     return [Point(p.positions, p.velocities, p.accelerations,
                   p.time_from_start.sec + p.time_from_start.nanosec * 1e-9) for p in msg.points]
+
+
+def pose_to_matrix(pose: Pose, where: str = "pose") -> np.ndarray:
+    """T (4, 4) of a geometry_msgs/Pose; TrajectoryError for non-finite or non-unit input."""
+    p = [pose.position.x, pose.position.y, pose.position.z]
+    if not np.isfinite(p).all():
+        raise TrajectoryError(f"{where}: position {p} is not finite")
+    o = pose.orientation
+    T = np.eye(4)
+    T[:3, :3] = unit_quaternion_matrix([o.x, o.y, o.z, o.w], where)
+    T[:3, 3] = p
+    return T
+
+
+def matrix_to_pose(T: np.ndarray, pose: Pose) -> Pose:
+    """Fill a geometry_msgs/Pose from T (4, 4)."""
+    q = pin.Quaternion(T[:3, :3])
+    pose.position.x, pose.position.y, pose.position.z = (float(x) for x in T[:3, 3])
+    pose.orientation.x, pose.orientation.y = float(q.x), float(q.y)
+    pose.orientation.z, pose.orientation.w = float(q.z), float(q.w)
+    return pose
+
+
+def _twist(t: Twist) -> list[float]:
+    return [t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z]
+
+
+def check_frame_id(frame_id: str, base: str) -> None:
+    """Poses must be in the model's base frame ("" means it)."""
+    if frame_id not in ("", base):
+        raise TrajectoryError(f"header.frame_id {frame_id!r} is not the model's base frame "
+                              f"{base!r}; poses must be given in it")
+
+
+def task_points(msg: MultiDOFJointTrajectory, task_frame: str) -> list[TaskPoint]:
+    """The points of a MultiDOFJointTrajectory for the one frame ``task_frame``: transforms,
+    and velocities/accelerations (empty: not given) as TaskPoints (validated later, whole)."""
+    if list(msg.joint_names) != [task_frame]:
+        raise TrajectoryError(f"joint_names {list(msg.joint_names)} must be exactly "
+                              f"[{task_frame!r}], the task_frame")
+    points = []
+    for i, p in enumerate(msg.points):
+        if len(p.transforms) != 1 or len(p.velocities) > 1 or len(p.accelerations) > 1:
+            raise TrajectoryError(f"point {i}: {len(p.transforms)} transforms, "
+                                  f"{len(p.velocities)} velocities, {len(p.accelerations)} "
+                                  "accelerations; give 1 transform and 0 or 1 of the others")
+        tr, r = p.transforms[0].translation, p.transforms[0].rotation
+        points.append(TaskPoint(
+            [tr.x, tr.y, tr.z], [r.x, r.y, r.z, r.w],
+            _twist(p.velocities[0]) if p.velocities else (),
+            _twist(p.accelerations[0]) if p.accelerations else (),
+            p.time_from_start.sec + p.time_from_start.nanosec * 1e-9))
+    return points

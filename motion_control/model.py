@@ -181,6 +181,19 @@ class RobotModel:
             raise ModelError(f"link {link!r} is fixed to the base; it moves with no joint")
         return jid
 
+    @property
+    def base_frame(self) -> str:
+        """The URDF root link: the frame poses are given in (``header.frame_id``)."""
+        return self.model.frames[1].name if len(self.model.frames) > 1 else "universe"
+
+    @property
+    def default_task_frame(self) -> str:
+        """The built-in robot's end-effector frame, else the model's last body frame."""
+        if self.name in BUILTIN_ROBOTS:
+            return BUILTIN_ROBOTS[self.name].task_frame
+        bodies = [f.name for f in self.model.frames if f.type == pin.FrameType.BODY]
+        return bodies[-1] if bodies else self.model.frames[-1].name
+
     def frame_id(self, frame: str) -> int:
         """Id of a frame; a clear error when the model has none of that name."""
         if not self.model.existFrame(frame):

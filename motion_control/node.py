@@ -9,6 +9,7 @@ from collections import deque
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterUninitializedException
@@ -16,19 +17,28 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
-from trajectory_msgs.msg import JointTrajectory
+from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
 from motion_control import settings
 from motion_control.errors import MotionControlError, StateError
 from motion_control.loop import ControlLoop, check_state
-from motion_control.messages import stamp_to_sec, trajectory_points
+from motion_control.messages import (
+    check_frame_id,
+    matrix_to_pose,
+    pose_to_matrix,
+    stamp_to_sec,
+    task_points,
+    trajectory_points,
+)
 from motion_control.model import RobotModel
 from motion_control.robots import BUILTIN_ROBOTS
 from motion_control.ros_run import Throttle
+from motion_control.task_trajectory import TaskReference
 from motion_control.trajectory import Reference
 
 THROTTLE = 1.0  # s between repeats of one log line about bad input
 MAX_DT = 0.1  # s; a longer gap between states does not feed the integrator
+TASK_AXES = ["x", "y", "z", "rx", "ry", "rz"]  # names of ~/task_error's six entries
 
 
 def _check_stamp(t: float) -> None:
@@ -74,6 +84,7 @@ class ControllerNode(Node):
         self.joint_names = [self.model.joint_names[i] for i in self.model.user_order]
         self._out = self.model.user_order  # model order -> command (``joints``) order
         self.reference: Reference | None = None
+        self.task_reference: TaskReference | None = None
         self._index: dict[tuple[str, ...], np.ndarray] = {}
         self._t_prev: float | None = None
         self._t_last = 0.0
@@ -85,7 +96,8 @@ class ControllerNode(Node):
             raise ValueError(f"monitor_every must be >= 1, got {self._monitor_every}")
         self._monitor_count = 0
         self.stats = {"states": 0, "states_rejected": 0, "trajectories": 0,
-                      "trajectories_rejected": 0, "commands": 0, "safe_commands": 0}
+                      "trajectories_rejected": 0, "targets": 0, "targets_rejected": 0,
+                      "commands": 0, "safe_commands": 0}
         self._compute_us: deque[float] = deque(maxlen=5000)  # callback start -> publish call
         self._publish_us: deque[float] = deque(maxlen=5000)  # the publish call itself
         self._period_us: deque[float] = deque(maxlen=5000)
@@ -96,15 +108,23 @@ class ControllerNode(Node):
         self._cmd_pub = self.create_publisher(Float64MultiArray, "effort_controller/commands", 10)
         self._ref_pub = self.create_publisher(JointState, "~/reference", 10)
         self._err_pub = self.create_publisher(JointState, "~/error", 10)
+        self._task_ref_pub = self.create_publisher(PoseStamped, "~/task_reference", 10)
+        self._task_err_pub = self.create_publisher(JointState, "~/task_error", 10)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_subscription(JointState, "joint_states", self._on_state, 10)
         self.create_subscription(JointTrajectory, "~/joint_trajectory", self._on_trajectory, 10)
+        self.create_subscription(MultiDOFJointTrajectory, "~/task_trajectory",
+                                 self._on_task_trajectory, 10)
+        self.create_subscription(PoseStamped, "~/target_pose", self._on_target_pose, 10)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.02, self._watchdog, clock=steady)
         self.create_timer(1.0, self._publish_diagnostics, clock=steady)
         self._cmd = Float64MultiArray()
         self._ref_msg = JointState(name=self.joint_names)
         self._err_msg = JointState(name=self.joint_names)
+        self._task_ref_msg = PoseStamped()
+        self._task_ref_msg.header.frame_id = self.model.base_frame
+        self._task_err_msg = JointState(name=TASK_AXES)
         self.get_logger().info(
             f"{self.model.name}: {n} joints {self.joint_names}, law {built.law.name}, "
             f"effort limits {np.round(built.effort_limit, 3).tolist()}")
@@ -135,12 +155,17 @@ class ControllerNode(Node):
             return SetParametersResult(successful=False, reason=str(exc))
         if monitor:  # only now: a refused request changes nothing
             self._monitor_every = monitor[-1]
-        old = self.loop.law.name
+        old = self.loop.law
         self._values.update(changes)
+        if built.law.space != old.space and self.reference is not None:
+            # joint <-> task: the new space's reference holds the measured configuration
+            self._hold(self._q_last)
+        if self.reference is not None:
+            built.law.hold_posture(self._q_last)
         self.loop.set_law(built.law)  # bumpless: the reference goes on, integrators restart
         self.loop.set_effort_limit(built.effort_limit)
         self._stale_command = built.stale_command
-        self.get_logger().info(f"applied {changes}; law {old} -> {built.law.name}")
+        self.get_logger().info(f"applied {changes}; law {old.name} -> {built.law.name}")
         return SetParametersResult(successful=True)
 
     # ------------------------------------------------------------------ state -> command
@@ -181,7 +206,10 @@ class ControllerNode(Node):
                                  f"state_timeout")
             _check_stamp(t)
             dt = 0.0 if self._t_prev is None else min(t - self._t_prev, MAX_DT)
-            q_d, v_d, a_d = self.reference.sample(t)
+            if self.loop.law.space == "task":
+                q_d, v_d, a_d = self.task_reference.sample(t)
+            else:
+                q_d, v_d, a_d = self.reference.sample(t)
             tau = self.loop.step(q, v, q_d, v_d, a_d, dt)
         except StateError as exc:
             self.stats["states_rejected"] += 1
@@ -204,14 +232,29 @@ class ControllerNode(Node):
         self._monitor_count += 1
         if self._monitor_count >= self._monitor_every:
             self._monitor_count = 0
-            self._publish_reference(msg.header.stamp, q, v, q_d, v_d, tau)
+            if self.loop.law.space == "task":
+                self._publish_task(msg.header.stamp, q_d)
+            else:
+                self._publish_reference(msg.header.stamp, q, v, q_d, v_d, tau)
+
+    def _hold(self, q: np.ndarray) -> None:
+        """Both references hold the configuration q: joints at q, the task frame at T(q)."""
+        T = self.loop.law.pose(q) if self.loop.law.space == "task" else self._pose(q)
+        if self.reference is None:
+            self.reference = Reference(self.model.joint_names, q)
+            self.task_reference = TaskReference(T)
+        else:
+            self.reference.hold_at(q)
+            self.task_reference.hold_at(T)
+
+    def _pose(self, q: np.ndarray) -> np.ndarray:
+        frame = self._values["task_frame"] or self.model.default_task_frame
+        return self.model.frame_placement(q, frame).homogeneous
 
     def _begin(self, q: np.ndarray, why: str) -> None:
         """(Re)start: hold the measured position, integrators at zero."""
-        if self.reference is None:
-            self.reference = Reference(self.model.joint_names, q)
-        else:
-            self.reference.hold_at(q)
+        self._hold(q)
+        self.loop.law.hold_posture(q)
         self.loop.law.reset()
         self._t_prev = None
         if self.stale:
@@ -227,10 +270,24 @@ class ControllerNode(Node):
         self._ref_pub.publish(r)
         self._err_pub.publish(e)
 
+    def _publish_task(self, stamp, T_d: np.ndarray) -> None:
+        law = self.loop.law
+        r, e = self._task_ref_msg, self._task_err_msg
+        r.header.stamp = e.header.stamp = stamp
+        matrix_to_pose(T_d, r.pose)
+        e.position, e.velocity = law.error.tolist(), law.error_rate.tolist()
+        self._task_ref_pub.publish(r)
+        self._task_err_pub.publish(e)
+
     # ------------------------------------------------------------------ trajectories
     def _on_trajectory(self, msg: JointTrajectory) -> None:
         if self.reference is None:
             self._reject_trajectory("no /joint_states received yet")
+            return
+        if self.loop.law.space == "task":
+            self._reject_trajectory(f"a joint trajectory while the task-space law "
+                                    f"{self.loop.law.name} runs; send ~/task_trajectory or "
+                                    f"switch controller to a joint law")
             return
         now = self._t_last
         stamp = stamp_to_sec(msg.header.stamp)
@@ -244,6 +301,51 @@ class ControllerNode(Node):
         self.get_logger().info(
             f"trajectory accepted: {len(msg.points)} points for {len(traj.indices)} joints, "
             f"{traj.fields} segments, until t = {traj.end_time:.3f} s")
+
+    def _task_input_refused(self, kind: str) -> str | None:
+        """Why a task-space input cannot be taken now, or None."""
+        if self.reference is None:
+            return "no /joint_states received yet"
+        if self.loop.law.space != "task":
+            return (f"a {kind} while the joint-space law {self.loop.law.name} runs; set "
+                    f"controller to a task law (task_pd_gravity, task_inverse_dynamics, "
+                    f"se3_inverse_dynamics) first")
+        return None
+
+    def _on_task_trajectory(self, msg: MultiDOFJointTrajectory) -> None:
+        why = self._task_input_refused("task trajectory")
+        if why:
+            self._reject_trajectory(why)
+            return
+        now = self._t_last
+        stamp = stamp_to_sec(msg.header.stamp)
+        start = now if stamp == 0.0 else stamp
+        try:
+            check_frame_id(msg.header.frame_id, self.model.base_frame)
+            points = task_points(msg, self.loop.law.task.frame)
+            traj = self.task_reference.start(points, start, now)
+        except MotionControlError as exc:
+            self._reject_trajectory(str(exc))
+            return
+        self.stats["trajectories"] += 1
+        self.get_logger().info(f"task trajectory accepted: {len(msg.points)} poses "
+                               f"({traj.fields}) until t = {traj.end_time:.3f} s")
+
+    def _on_target_pose(self, msg: PoseStamped) -> None:
+        why = self._task_input_refused("target pose")
+        if why is None:
+            try:
+                check_frame_id(msg.header.frame_id, self.model.base_frame)
+                T = pose_to_matrix(msg.pose, "target pose")
+            except MotionControlError as exc:
+                why = str(exc)
+        if why:
+            self.stats["targets_rejected"] += 1
+            self._bad_input.warn(f"target pose rejected, current motion continues: {why}")
+            return
+        self.task_reference.hold_at(T)
+        self.stats["targets"] += 1
+        self.get_logger().info(f"target pose accepted: p = {np.round(T[:3, 3], 4).tolist()}")
 
     def _reject_trajectory(self, why: str) -> None:
         self.stats["trajectories_rejected"] += 1
@@ -298,6 +400,17 @@ class ControllerNode(Node):
             "period_us_max": f"{max(pr):.1f}" if pr else "nan",
             **{k: str(v) for k, v in self.stats.items()},
         }
+        law = self.loop.law
+        if law.space == "task" and not waiting:
+            sigma = np.linalg.svd(law.jacobian, compute_uv=False)
+            kv.update({"task_frame": law.task.frame,
+                       "manipulability": f"{law.manipulability:.4g}",
+                       "sigma_min": f"{sigma[-1]:.4g}",
+                       "damping_sq": f"{law.damping_sq:.3g}"})
+            if law.damping_sq > 0 and not self.stale:
+                st.level = DiagnosticStatus.WARN
+                st.message = (f"near a singularity: manipulability {law.manipulability:.3g} < "
+                              f"{law.task.manipulability_threshold:g}, damped least squares")
         st.values = [KeyValue(key=k, value=v) for k, v in kv.items()]
         return st
 

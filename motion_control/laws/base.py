@@ -28,6 +28,7 @@ class ControlLaw:
 
     name: ClassVar[str] = ""
     integrates: ClassVar[bool] = False  # keeps ∫e: reset() restarts it
+    space: ClassVar[str] = "joint"  # "task": the reference is a pose (T_d, V_d, A_d)
 
     def __init__(self, model: RobotModel, gains: Gains) -> None:
         self.check(gains)
@@ -42,6 +43,9 @@ class ControlLaw:
 
     def reset(self) -> None:
         """Forget internal state (integrators)."""
+
+    def hold_posture(self, q: np.ndarray) -> None:
+        """Task laws: make q the null-space posture (joint laws ignore it)."""
 
     def torque(self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray,
                a_d: np.ndarray, dt: float) -> np.ndarray:

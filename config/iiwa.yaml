@@ -24,3 +24,17 @@
     stale_command: zero
 
     # sim_bridge: mode (lockstep), time_step (0.001) and injections keep their defaults.
+
+    # Task-space laws (controller: task_pd_gravity, task_inverse_dynamics, se3_inverse_dynamics).
+    # 6-D vectors are [x, y, z, rx, ry, rz]: position, then orientation error coordinates.
+    task_frame: lbr_iiwa_link_7
+    orientation_error: axis_angle  # or euler_zyx (task.euler_method 1|2), quaternion
+    task.error_frame: base  # axis_angle/quaternion error expressed in the base or ee frame
+    task.natural_frequency: 10.0  # task_inverse_dynamics, se3_inverse_dynamics: K = ω², 2ζω
+    # task_pd_gravity: N/m and N m/rad; the light wrist bounds the orientation damping.
+    task.kp: [1000.0, 1000.0, 1000.0, 30.0, 30.0, 30.0]
+    task.kv: [80.0, 80.0, 80.0, 1.0, 1.0, 1.0]
+    task.nullspace_kp: 25.0  # posture q̈₀ = K_p,n (q₀ − q) − K_v,n q̇ in the null space
+    task.nullspace_kv: 10.0
+    task.damping: 0.05  # λ_max of the damped inverse, used below the manipulability threshold
+    task.manipulability_threshold: 0.01

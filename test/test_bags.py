@@ -11,7 +11,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from bag_replay import replay
 from mcap.reader import make_reader
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
@@ -21,6 +20,7 @@ from motion_control.bag import BagError, BagWriter, read_bag
 from motion_control.bag.definitions import full_text
 from motion_control.cli.record import message_class
 
+from bag_replay import replay
 from ros_helpers import BIN, Probe, Proc, fresh_domain, ros_env
 
 pytestmark = pytest.mark.timeout(240)

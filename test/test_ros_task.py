@@ -1,0 +1,193 @@
+"""Task-space topics over real DDS: ~/target_pose, ~/task_trajectory, ~/task_error, and the
+refusals (NaN poses, non-unit quaternions, wrong frame_id, unknown frames, wrong space)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from builtin_interfaces.msg import Duration
+from geometry_msgs.msg import PoseStamped, Transform, Twist
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
+
+from motion_control.model import RobotModel
+
+from test_ros_nodes import JOINTS, System, stamp
+
+pytestmark = pytest.mark.timeout(180)
+
+FRAME = "lbr_iiwa_link_7"
+BASE = "lbr_iiwa_link_0"
+
+
+class TaskSystem(System):
+    """System plus the task topics."""
+
+    def __init__(self, tmp_path, law="task_inverse_dynamics"):
+        super().__init__(tmp_path, ctl_args=("-p", f"controller:={law}"))
+        n = self.probe.node
+        self.task_errors: list[JointState] = []
+        self.task_refs: list[PoseStamped] = []
+        n.create_subscription(JointState, "/motion_controller/task_error",
+                              lambda m: self._keep(self.task_errors, m), 100)
+        n.create_subscription(PoseStamped, "/motion_controller/task_reference",
+                              lambda m: self._keep(self.task_refs, m), 100)
+        self.target_pub = n.create_publisher(PoseStamped, "/motion_controller/target_pose", 10)
+        self.task_traj_pub = n.create_publisher(MultiDOFJointTrajectory,
+                                                "/motion_controller/task_trajectory", 10)
+        self.model = RobotModel.from_builtin("iiwa")
+
+    def pose(self) -> np.ndarray:
+        return self.model.frame_placement(self.q(), FRAME).homogeneous
+
+    def publish_until(self, pub, msg, moved, what: str) -> None:
+        """DDS may drop the first message of a new writer: publish until ``moved`` (3 tries)."""
+        self.probe.wait_for(lambda: pub.get_subscription_count() > 0, 20, what)
+        for _ in range(3):
+            pub.publish(msg)
+            try:
+                self.probe.wait_for(moved, 2.0, what)
+                return
+            except AssertionError:
+                continue
+        raise AssertionError(f"the controller never took the {what}")
+
+
+def pose_msg(T: np.ndarray, frame_id: str = BASE) -> PoseStamped:
+    msg = PoseStamped()
+    msg.header.frame_id = frame_id
+    q = pin.Quaternion(T[:3, :3])
+    msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = (float(x) for x in T[:3, 3])
+    msg.pose.orientation.x, msg.pose.orientation.y = float(q.x), float(q.y)
+    msg.pose.orientation.z, msg.pose.orientation.w = float(q.z), float(q.w)
+    return msg
+
+
+def task_trajectory(poses, times, frame=FRAME, frame_id=BASE) -> MultiDOFJointTrajectory:
+    msg = MultiDOFJointTrajectory(joint_names=[frame])
+    msg.header.frame_id = frame_id
+    for T, t in zip(poses, times, strict=True):
+        q = pin.Quaternion(T[:3, :3])
+        tr = Transform()
+        tr.translation.x, tr.translation.y, tr.translation.z = (float(x) for x in T[:3, 3])
+        tr.rotation.x, tr.rotation.y, tr.rotation.z, tr.rotation.w = (
+            float(q.x), float(q.y), float(q.z), float(q.w))
+        msg.points.append(MultiDOFJointTrajectoryPoint(
+            transforms=[tr], time_from_start=Duration(sec=int(t), nanosec=int((t % 1) * 1e9))))
+    return msg
+
+
+@pytest.fixture
+def task_system(tmp_path):
+    s = TaskSystem(tmp_path)
+    yield s
+    for name, (code, out) in s.close().items():
+        assert "Traceback" not in out, f"{name}:\n{out}"
+        assert code == 0, f"{name} exited {code}:\n{out}"
+
+
+def test_target_pose_and_task_trajectory_are_followed(task_system):
+    s = task_system
+    s.wait_sim_time(0.2)
+    s.probe.wait_for(lambda: bool(s.task_errors), 20, "~/task_error")
+    T0 = s.pose()
+    target = (pin.SE3(T0) * pin.SE3(pin.exp3(np.array([0.0, 0.3, 0.2])),
+                                    np.array([0.05, -0.08, 0.05]))).homogeneous
+    s.publish_until(s.target_pub, pose_msg(target),
+                    lambda: s.task_refs and abs(s.task_refs[-1].pose.position.x - target[0, 3])
+                    < 1e-9, "target pose")
+    t = s.sim_time()
+    s.wait_sim_time(t + 2.0)  # ω = 10 rad/s: e(2 s) ≈ 4e-8 e₀
+    T = s.pose()
+    assert np.linalg.norm(T[:3, 3] - target[:3, 3]) < 1e-4
+    assert np.linalg.norm(pin.log3(T[:3, :3].T @ target[:3, :3])) < 1e-3
+    assert np.abs(s.task_errors[-1].position).max() < 1e-4
+    assert list(s.task_errors[-1].name) == ["x", "y", "z", "rx", "ry", "rz"]
+    # a task trajectory back to T0 through a midpoint 10 cm up
+    mid = T0.copy()
+    mid[2, 3] += 0.1
+    msg = task_trajectory([mid, T0], [1.0, 2.0])
+    s.publish_until(s.task_traj_pub, msg,
+                    lambda: s.task_refs and abs(s.task_refs[-1].pose.position.x - target[0, 3])
+                    > 1e-6, "task trajectory")
+    t = s.sim_time()
+    s.wait_sim_time(t + 2.5)
+    moving = [e for e in s.task_errors if t < stamp(e) < t + 2.0]
+    assert len(moving) > 300
+    assert max(np.abs(e.position[:3]).max() for e in moving) < 0.01
+    assert np.linalg.norm(s.pose()[:3, 3] - T0[:3, 3]) < 1e-4
+    diag = s.latest_diag()
+    assert diag["law"] == "task_inverse_dynamics" and float(diag["manipulability"]) > 0.01
+    assert float(diag["sigma_min"]) > 0 and s.non_finite_commands == 0
+
+
+def test_bad_task_input_is_refused_with_reasons_and_the_arm_holds(task_system):
+    s = task_system
+    s.wait_sim_time(0.2)
+    s.probe.wait_for(lambda: bool(s.task_errors), 20, "~/task_error")
+    T0 = s.pose()
+    s.probe.wait_for(lambda: s.target_pub.get_subscription_count() > 0
+                     and s.task_traj_pub.get_subscription_count() > 0, 20, "subscriptions")
+    nan_pose = pose_msg(T0)
+    nan_pose.pose.position.y = math.nan
+    long_quat = pose_msg(T0)
+    o = long_quat.pose.orientation
+    o.x, o.y, o.z, o.w = 3 * o.x, 3 * o.y, 3 * o.z, 3 * o.w
+    zero_quat = pose_msg(T0)
+    zero_quat.pose.orientation.x = zero_quat.pose.orientation.y = 0.0
+    zero_quat.pose.orientation.z = zero_quat.pose.orientation.w = 0.0
+    far = T0.copy()
+    far[0, 3] += 0.1
+    bad_traj = [
+        task_trajectory([far], [1.0], frame="no_such_link"),
+        task_trajectory([far], [1.0], frame_id="map"),
+        task_trajectory([far, far], [1.0, 0.5]),
+        MultiDOFJointTrajectory(joint_names=[FRAME]),
+    ]
+    nan_traj = task_trajectory([far], [1.0])
+    nan_traj.points[0].transforms[0].translation.z = math.inf
+    bad_traj.append(nan_traj)
+    twist_traj = task_trajectory([far], [1.0])
+    twist_traj.points[0].velocities = [Twist(), Twist()]
+    bad_traj.append(twist_traj)
+    for _ in range(2):
+        for msg in (nan_pose, long_quat, zero_quat, pose_msg(far, "map")):
+            s.target_pub.publish(msg)
+            s.probe.spin_for(0.02)
+        for msg in bad_traj:
+            s.task_traj_pub.publish(msg)
+            s.probe.spin_for(0.02)
+    t = s.sim_time()
+    s.wait_sim_time(t + 0.5)
+    assert np.linalg.norm(s.pose()[:3, 3] - T0[:3, 3]) < 1e-4  # nothing was half-applied
+    assert all(p.alive() for p in s.procs) and s.non_finite_commands == 0
+    # a joint trajectory while a task law runs is refused; task input under a joint law too
+    s.traj_pub.publish(s_joint_trajectory())
+    s.probe.spin_for(0.3)
+    results = s.set_params(task_frame="no_such_link")
+    assert not results[0].successful and "no_such_link" in results[0].reason
+    assert s.set_params(controller="inverse_dynamics")[0].successful
+    s.probe.spin_for(0.2)
+    s.target_pub.publish(pose_msg(far))
+    s.task_traj_pub.publish(task_trajectory([far], [1.0]))
+    s.probe.spin_for(0.3)
+    t = s.sim_time()
+    s.wait_sim_time(t + 0.3)
+    assert np.linalg.norm(s.pose()[:3, 3] - T0[:3, 3]) < 1e-3
+    ctl = s.procs[1].output()
+    for why in ("is not finite", "has norm 3", "'map' is not the model's base "
+                "frame", "must be exactly ['lbr_iiwa_link_7']", "strictly increasing",
+                "has no points", "non-finite value", "0 or 1 of the others",
+                "a joint trajectory while the task-space law",
+                "while the joint-space law inverse_dynamics runs"):
+        assert why in ctl, why
+
+
+def s_joint_trajectory():
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    return JointTrajectory(joint_names=JOINTS, points=[JointTrajectoryPoint(
+        positions=[0.1] * 7, time_from_start=Duration(sec=1))])

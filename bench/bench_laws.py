@@ -1,5 +1,6 @@
-"""Median µs per control step for every joint-space law on the iiwa, as a ratio to the bare
-Pinocchio calls the law needs, all measured in this run.
+"""Median µs per control step for every law on the iiwa, as a ratio to the bare Pinocchio
+calls the law needs, all measured in this run (task laws: targets 30 µs for
+task_inverse_dynamics, 40 µs for se3_inverse_dynamics).
 
 A step is ControlLoop.step: shape check, the law, the finiteness check, the effort clamp.
 Run: python bench/bench_laws.py [--steps N]
@@ -14,9 +15,11 @@ import numpy as np
 import pinocchio as pin
 
 from motion_control.gains import make_gains
-from motion_control.laws import JOINT_LAWS, make_law
+from motion_control.laws import JOINT_LAWS, TASK_LAWS, make_law
+from motion_control.laws.task import default_task_config
 from motion_control.loop import ControlLoop
 from motion_control.model import Mismatch, RobotModel
+from motion_control.robots import BUILTIN_ROBOTS
 
 BATCH = 50
 
@@ -71,6 +74,59 @@ def main() -> None:
         ratio = f"{us / bare_us[b]:6.2f}" if b != "none" else "     -"
         print(f"{name:30s} {us:8.2f} {b:>14s} {bare_us[b]:8.2f} {ratio} "
               f"{us / bare_us['rnea']:7.2f}")
+    task_bench(model, gains, states, repeats, bare_us["rnea"])
+
+
+def task_bench(model: RobotModel, gains, states, repeats: int, rnea_us: float) -> None:
+    """The task laws (7-DoF: damped inverse and null-space posture included)."""
+    m, d = model.model, model.data
+    frame = BUILTIN_ROBOTS["iiwa"].task_frame
+    fid = model.frame_id(frame)
+    z = np.zeros(model.n)
+    rng = np.random.default_rng(1)
+    task_states = []
+    for q, v, *_ in states:
+        T = model.frame_placement(q, frame)
+        T.translation += rng.normal(size=3) * 0.01
+        task_states.append((q, v, T, rng.normal(size=6) * 0.1, rng.normal(size=6), 0.001))
+
+    def kinematics(q, v, ref, acceleration):
+        pin.forwardKinematics(m, d, q, v, z)
+        pin.updateFramePlacement(m, d, fid)
+        pin.computeJointJacobians(m, d)
+        pin.getFrameJacobian(m, d, fid, ref)
+        pin.getFrameVelocity(m, d, fid, ref)
+        acceleration(m, d, fid, ref)
+
+    def bare_task_id(q, v, T, V, A, dt):
+        kinematics(q, v, pin.LOCAL_WORLD_ALIGNED, pin.getFrameClassicalAcceleration)
+        pin.rnea(m, d, q, v, z)
+
+    def bare_se3(q, v, T, V, A, dt):
+        kinematics(q, v, pin.LOCAL, pin.getFrameAcceleration)
+        pin.log6(pin.SE3.Identity())
+        pin.computeMinverse(m, d, q)
+        pin.rnea(m, d, q, v, z)
+
+    def bare_pd(q, v, T, V, A, dt):
+        pin.forwardKinematics(m, d, q, v)
+        pin.updateFramePlacement(m, d, fid)
+        pin.computeJointJacobians(m, d)
+        pin.getFrameJacobian(m, d, fid, pin.LOCAL_WORLD_ALIGNED)
+        pin.getFrameVelocity(m, d, fid, pin.LOCAL_WORLD_ALIGNED)
+        pin.computeGeneralizedGravity(m, d, q)
+        pin.crba(m, d, q)
+
+    bare = {"task_pd_gravity": bare_pd, "task_inverse_dynamics": bare_task_id,
+            "se3_inverse_dynamics": bare_se3}
+    print(f"\ntask laws, iiwa frame {frame} (7 joints: damped inverse + null-space posture)")
+    print(f"{'law':30s} {'µs/step':>8s} {'bare µs':>8s} {'ratio':>6s} {'÷ rnea':>7s}")
+    for name in TASK_LAWS:
+        law = make_law(name, model, gains, task=default_task_config(model, frame))
+        loop = ControlLoop(law)
+        us = median_us(loop.step, task_states, repeats)
+        b = median_us(bare[name], task_states, repeats)
+        print(f"{name:30s} {us:8.2f} {b:8.2f} {us / b:6.2f} {us / rnea_us:7.2f}")
 
 
 if __name__ == "__main__":

@@ -72,7 +72,7 @@ class ControlLoop:
         check_state(q, v)
         for name, x in (("reference position", q_d), ("reference velocity", v_d),
                         ("reference acceleration", a_d)):
-            if not np.isfinite(x).all():
+            if not np.isfinite(getattr(x, "homogeneous", x)).all():  # pin.SE3: task pose
                 raise StateError(f"non-finite {name}; no command computed")
         raise StateError("the law's torque is not finite (state out of range?); "
                          "no command computed")

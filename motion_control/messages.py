@@ -30,22 +30,19 @@ def trajectory_points(msg: JointTrajectory) -> list[Point]:
                   p.time_from_start.sec + p.time_from_start.nanosec * 1e-9) for p in msg.points]
 
 
-def pose_to_matrix(pose: Pose, where: str = "pose") -> np.ndarray:
-    """T (4, 4) of a geometry_msgs/Pose; TrajectoryError for non-finite or non-unit input."""
-    p = [pose.position.x, pose.position.y, pose.position.z]
+def pose_to_se3(pose: Pose, where: str = "pose") -> pin.SE3:
+    """T of a geometry_msgs/Pose; TrajectoryError for non-finite or non-unit input."""
+    p = np.array([pose.position.x, pose.position.y, pose.position.z])
     if not np.isfinite(p).all():
-        raise TrajectoryError(f"{where}: position {p} is not finite")
+        raise TrajectoryError(f"{where}: position {p.tolist()} is not finite")
     o = pose.orientation
-    T = np.eye(4)
-    T[:3, :3] = unit_quaternion_matrix([o.x, o.y, o.z, o.w], where)
-    T[:3, 3] = p
-    return T
+    return pin.SE3(unit_quaternion_matrix([o.x, o.y, o.z, o.w], where), p)
 
 
-def matrix_to_pose(T: np.ndarray, pose: Pose) -> Pose:
-    """Fill a geometry_msgs/Pose from T (4, 4)."""
-    q = pin.Quaternion(T[:3, :3])
-    pose.position.x, pose.position.y, pose.position.z = (float(x) for x in T[:3, 3])
+def se3_to_pose(T: pin.SE3, pose: Pose) -> Pose:
+    """Fill a geometry_msgs/Pose from T."""
+    q = pin.Quaternion(T.rotation)
+    pose.position.x, pose.position.y, pose.position.z = (float(x) for x in T.translation)
     pose.orientation.x, pose.orientation.y = float(q.x), float(q.y)
     pose.orientation.z, pose.orientation.w = float(q.z), float(q.w)
     return pose

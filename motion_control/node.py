@@ -8,6 +8,7 @@ import time
 from collections import deque
 
 import numpy as np
+import pinocchio as pin
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
@@ -24,8 +25,8 @@ from motion_control.errors import MotionControlError, StateError
 from motion_control.loop import ControlLoop, check_state
 from motion_control.messages import (
     check_frame_id,
-    matrix_to_pose,
-    pose_to_matrix,
+    pose_to_se3,
+    se3_to_pose,
     stamp_to_sec,
     task_points,
     trajectory_points,
@@ -247,9 +248,9 @@ class ControllerNode(Node):
             self.reference.hold_at(q)
             self.task_reference.hold_at(T)
 
-    def _pose(self, q: np.ndarray) -> np.ndarray:
+    def _pose(self, q: np.ndarray) -> pin.SE3:
         frame = self._values["task_frame"] or self.model.default_task_frame
-        return self.model.frame_placement(q, frame).homogeneous
+        return self.model.frame_placement(q, frame)
 
     def _begin(self, q: np.ndarray, why: str) -> None:
         """(Re)start: hold the measured position, integrators at zero."""
@@ -274,7 +275,7 @@ class ControllerNode(Node):
         law = self.loop.law
         r, e = self._task_ref_msg, self._task_err_msg
         r.header.stamp = e.header.stamp = stamp
-        matrix_to_pose(T_d, r.pose)
+        se3_to_pose(T_d, r.pose)
         e.position, e.velocity = law.error.tolist(), law.error_rate.tolist()
         self._task_ref_pub.publish(r)
         self._task_err_pub.publish(e)
@@ -336,7 +337,7 @@ class ControllerNode(Node):
         if why is None:
             try:
                 check_frame_id(msg.header.frame_id, self.model.base_frame)
-                T = pose_to_matrix(msg.pose, "target pose")
+                T = pose_to_se3(msg.pose, "target pose")
             except MotionControlError as exc:
                 why = str(exc)
         if why:
@@ -345,7 +346,8 @@ class ControllerNode(Node):
             return
         self.task_reference.hold_at(T)
         self.stats["targets"] += 1
-        self.get_logger().info(f"target pose accepted: p = {np.round(T[:3, 3], 4).tolist()}")
+        self.get_logger().info(f"target pose accepted: p = "
+                               f"{np.round(T.translation, 4).tolist()}")
 
     def _reject_trajectory(self, why: str) -> None:
         self.stats["trajectories_rejected"] += 1

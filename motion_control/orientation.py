@@ -20,6 +20,7 @@ from __future__ import annotations
 from typing import ClassVar
 
 import numpy as np
+import pinocchio as pin
 
 from motion_control.errors import MotionControlError
 from motion_control.task_space import (
@@ -30,6 +31,7 @@ from motion_control.task_space import (
     euler_zyx_rate_matrix,
     euler_zyx_rate_matrix_dot,
     euler_zyx_rates,
+    quaternion_vector,
     wrap_angle,
 )
 
@@ -50,6 +52,21 @@ class OrientationRep:
         """B (3, 3): ∂ė_R/∂(−ω), so J_a's rotational rows are B J_ω."""
         raise NotImplementedError
 
+    def evaluate6(self, T: pin.SE3, V: np.ndarray, T_d: pin.SE3, V_d: np.ndarray,
+                  A_d: np.ndarray, kp: np.ndarray, kv: np.ndarray) -> Result:
+        """The 6-D (e, ė, ẍ*) = ([e_p; e_R], [ė_p; ė_R], [p̈*; ω̇*]) for poses T, T_d and
+        base-frame [ṗ; ω], [p̈; ω̇]; kp, kv (6,). e_p = p_d − p, ė_p = ṗ_d − ṗ,
+        p̈* = p̈_d + K_v ė_p + K_p e_p."""
+        e_R, de_R, a_R = self.evaluate(T.rotation, V[3:], T_d.rotation, V_d[3:], A_d[3:],
+                                       kp[3:], kv[3:])
+        e_p = T_d.translation - T.translation
+        de_p = V_d[:3] - V[:3]
+        a_p = kv[:3] * de_p
+        a_p += A_d[:3]
+        a_p += kp[:3] * e_p
+        return (np.concatenate((e_p, e_R)), np.concatenate((de_p, de_R)),
+                np.concatenate((a_p, a_R)))
+
 
 class EulerZYX1(OrientationRep):
     """Method 1: e_R = φ_d − φ (wrapped), ė_R = φ̇_d − φ̇, φ̇ = E(φ)⁻¹ω, B = E(φ)⁻¹.
@@ -66,7 +83,7 @@ class EulerZYX1(OrientationRep):
         ddphi_d = euler_zyx_rates(phi_d, dw_d - euler_zyx_rate_matrix_dot(phi_d, dphi_d, dphi_d))
         e = wrap_angle(phi_d - phi)
         de = dphi_d - dphi
-        dw = euler_zyx_rate_matrix(phi) @ (ddphi_d + kv * de + kp * e)
+        dw = euler_zyx_rate_matrix(phi).dot(ddphi_d + kv * de + kp * e)
         dw += euler_zyx_rate_matrix_dot(phi, dphi, dphi)
         return e, de, dw
 
@@ -85,12 +102,12 @@ class EulerZYX2(OrientationRep):
 
     def evaluate(self, R, w, R_d, w_d, dw_d, kp, kv):
         Rt = R.T
-        e = euler_zyx(Rt @ R_d)
-        de = euler_zyx_rates(e, Rt @ (w_d - w))
-        inner = euler_zyx_rate_matrix(e) @ (kv * de + kp * e)
+        e = euler_zyx(Rt.dot(R_d))
+        de = euler_zyx_rates(e, Rt.dot(w_d - w))
+        inner = euler_zyx_rate_matrix(e).dot(kv * de + kp * e)
         inner -= euler_zyx_rate_matrix_dot(e, de, de)
         dw = dw_d - cross(w, w_d)
-        dw += R @ inner
+        dw += R.dot(inner)
         return e, de, dw
 
     def rate_matrix(self, R, R_d):
@@ -109,16 +126,32 @@ class AxisAngle(OrientationRep):
         """e_R in the EE frame."""
         return error_axis_angle(R, R_d, "ee")
 
+    def vector_se3(self, T_e: pin.SE3) -> np.ndarray:
+        """e_R in the EE frame from T_e = T⁻¹ T_d (the same as ``vector``, cheaper)."""
+        return pin.log6(T_e).angular
+
+    def evaluate6(self, T, V, T_d, V_d, A_d, kp, kv):
+        if self.frame != "base":
+            return super().evaluate6(T, V, T_d, V_d, A_d, kp, kv)
+        # base frame: ė = V_d − V and ẍ* = A_d + K_v ė + K_p e in all six coordinates
+        e = np.concatenate((T_d.translation - T.translation,
+                            T.rotation.dot(self.vector_se3(T.actInv(T_d)))))
+        de = V_d - V
+        a = kv * de
+        a += A_d
+        a += kp * e
+        return e, de, a
+
     def evaluate(self, R, w, R_d, w_d, dw_d, kp, kv):
         v = self.vector(R, R_d)
         if self.frame == "base":
             # e = R v, ė = ω_d − ω, B = I: ω̇* = ω̇_d + K_v ė + K_p e
-            e, de = R @ v, w_d - w
+            e, de = R.dot(v), w_d - w
             return e, de, dw_d + kv * de + kp * e
         # e = v, ė = Rᵀ(ω_d − ω), B = Rᵀ: ω̇* = ω̇_d − ω × ω_d + R(K_v ė + K_p e)
-        de = R.T @ (w_d - w)
+        de = R.T.dot(w_d - w)
         dw = dw_d - cross(w, w_d)
-        dw += R @ (kv * de + kp * v)
+        dw += R.dot(kv * de + kp * v)
         return v, de, dw
 
     def rate_matrix(self, R, R_d):
@@ -132,6 +165,9 @@ class Quaternion(AxisAngle):
 
     def vector(self, R: np.ndarray, R_d: np.ndarray) -> np.ndarray:
         return error_quaternion(R, R_d, "ee")
+
+    def vector_se3(self, T_e: pin.SE3) -> np.ndarray:
+        return quaternion_vector(T_e.rotation)
 
 
 def make_orientation_error(name: str, euler_method: int = 1,

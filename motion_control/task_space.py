@@ -92,6 +92,17 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
+def motion_cross(V: np.ndarray, W: np.ndarray) -> np.ndarray:
+    """ad_V W = [ω × u + v × η; ω × η] (6,) for twists V = [v; ω], W = [u; η] (Pinocchio's
+    Motion.cross, without building Motion objects: ~5 µs each here)."""
+    v0, v1, v2, w0, w1, w2 = V.tolist()
+    u0, u1, u2, n0, n1, n2 = W.tolist()
+    return np.array([w1 * u2 - w2 * u1 + v1 * n2 - v2 * n1,
+                     w2 * u0 - w0 * u2 + v2 * n0 - v0 * n2,
+                     w0 * u1 - w1 * u0 + v0 * n1 - v1 * n0,
+                     w1 * n2 - w2 * n1, w2 * n0 - w0 * n2, w0 * n1 - w1 * n0])
+
+
 def wrap_angle(a: np.ndarray) -> np.ndarray:
     """Angles wrapped to (−π, π]."""
     return -((-np.asarray(a) + np.pi) % (2 * np.pi) - np.pi)
@@ -106,17 +117,22 @@ def error_euler_zyx(R: np.ndarray, R_d: np.ndarray, method: int = 1) -> np.ndarr
 
 def error_axis_angle(R: np.ndarray, R_d: np.ndarray, frame: str = "ee") -> np.ndarray:
     """e_R = log(Rᵀ R_d) = θ ω̂ in the EE frame, or R θ ω̂ in the base frame."""
-    e = pin.log3(R.T @ R_d)
-    return e if frame == "ee" else R @ e
+    e = pin.log3(R.T.dot(R_d))
+    return e if frame == "ee" else R.dot(e)
+
+
+def quaternion_vector(R_e: np.ndarray) -> np.ndarray:
+    """sin(θ/2) ω̂ (3,), the vector part of the unit quaternion of R_e on the hemisphere w ≥ 0."""
+    quat = pin.Quaternion(R_e)
+    if quat.w < 0:  # q and −q are one rotation: take the shorter way round
+        return np.array([-quat.x, -quat.y, -quat.z])
+    return np.array([quat.x, quat.y, quat.z])
 
 
 def error_quaternion(R: np.ndarray, R_d: np.ndarray, frame: str = "ee") -> np.ndarray:
     """e_R = sin(θ/2) ω̂, the vector part of quat(Rᵀ R_d) with w ≥ 0, (EE frame) or R times it."""
-    quat = pin.Quaternion(R.T @ R_d)
-    v = np.array([quat.x, quat.y, quat.z])
-    if quat.w < 0:  # q and −q are one rotation: take the shorter way round
-        v = -v
-    return v if frame == "ee" else R @ v
+    v = quaternion_vector(R.T.dot(R_d))
+    return v if frame == "ee" else R.dot(v)
 
 
 _LLT_OK = eigenpy.ComputationInfo.Success

@@ -1,7 +1,7 @@
 """End-effector trajectories interpolated on SE(3) (no rclpy).
 
-A reference sample is (T_d (4, 4), V_d (6,), A_d (6,)): the pose of the task frame in the base
-frame, [ṗ; ω] and [p̈; ω̇] in the base frame. Between knots k and k+1 (duration T):
+A reference sample is (T_d (pin.SE3), V_d (6,), A_d (6,)): the pose of the task frame in the
+base frame, [ṗ; ω] and [p̈; ω̇] in the base frame. Between knots k and k+1 (duration T):
 - the position is the polynomial of motion_control.trajectory (quintic with velocities and
   accelerations, cubic with velocities, non-overshooting cubic Hermite from poses alone);
 - the rotation is R(t) = R_k Exp(r(t)), r a polynomial of the same degree in the tangent space
@@ -111,10 +111,11 @@ class TaskTrajectory:
     """A piecewise SE(3) reference for the task frame (see the module docstring)."""
 
     def __init__(self, points: Sequence[TaskPoint], start_time: float, now: float,
-                 start_state: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
-        """``start_state`` = (T (4, 4), V (6,), A (6,)) of the reference at ``now``."""
+                 start_state: tuple[pin.SE3, np.ndarray, np.ndarray]) -> None:
+        """``start_state`` = (T (pin.SE3), V (6,), A (6,)) of the reference at ``now``."""
         self.fields = validate_task_points(points)
-        T0, V0, A0 = (np.asarray(x, dtype=float) for x in start_state)
+        V0, A0 = (np.asarray(x, dtype=float) for x in start_state[1:])
+        T0 = pin.SE3(start_state[0]).homogeneous
         times = [start_time + float(p.time_from_start) for p in points]
         first = max(now, start_time)
         keep = [i for i, t in enumerate(times) if t > first]
@@ -159,14 +160,13 @@ class TaskTrajectory:
         self.rotations = R
         self._knots = self.knots.tolist()
         self.end_time = float(self.knots[-1])
-        self.final = np.eye(4)
-        self.final[:3, :3], self.final[:3, 3] = R[-1], P[-1]
-        self.start = T0.copy()
+        self.final = pin.SE3(R[-1], P[-1])
+        self.start = pin.SE3(T0)
         self._zero = zero6
 
-    def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(T_d (4, 4), V_d (6,), A_d (6,)) at time t; holds the last pose after the end and
-        the start pose before the first knot."""
+    def sample(self, t: float) -> tuple[pin.SE3, np.ndarray, np.ndarray]:
+        """(T_d, V_d (6,), A_d (6,)) at time t; holds the last pose after the end and the
+        start pose before the first knot."""
         if t >= self.end_time:
             return self.final, self._zero, self._zero
         if t < self._knots[0]:
@@ -179,25 +179,23 @@ class TaskTrajectory:
         ddx = 2 * c[2] + s * (6 * c[3] + s * (12 * c[4] + s * 20 * c[5]))
         r, dr, ddr = x[3:], dx[3:], ddx[3:]
         Jr = pin.Jexp3(r)
-        R = self.rotations[k] @ pin.exp3(r)
-        T = np.eye(4)
-        T[:3, :3], T[:3, 3] = R, x[:3]
-        V = np.concatenate((dx[:3], R @ (Jr @ dr)))
-        A = np.concatenate((ddx[:3], R @ (Jr @ ddr + so3_right_jacobian_dot(r, dr))))
-        return T, V, A
+        R = self.rotations[k].dot(pin.exp3(r))
+        V = np.concatenate((dx[:3], R.dot(Jr.dot(dr))))
+        A = np.concatenate((ddx[:3], R.dot(Jr.dot(ddr) + so3_right_jacobian_dot(r, dr))))
+        return pin.SE3(R, x[:3]), V, A
 
 
 class TaskReference:
     """The task-space reference: holds a pose until a trajectory or a target replaces it."""
 
-    def __init__(self, hold: np.ndarray) -> None:
-        self.hold = np.array(hold, dtype=float)
+    def __init__(self, hold: pin.SE3) -> None:
+        self.hold = pin.SE3(hold)
         self.trajectory: TaskTrajectory | None = None
         self._zero = np.zeros(6)
 
-    def hold_at(self, T: np.ndarray) -> None:
-        """Drop any trajectory and hold T (4, 4)."""
-        self.hold = np.array(T, dtype=float)
+    def hold_at(self, T: pin.SE3) -> None:
+        """Drop any trajectory and hold T."""
+        self.hold = pin.SE3(T)
         self.trajectory = None
 
     def start(self, points: Sequence[TaskPoint], start_time: float, now: float) -> TaskTrajectory:
@@ -206,7 +204,7 @@ class TaskReference:
         self.trajectory = traj
         return traj
 
-    def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def sample(self, t: float) -> tuple[pin.SE3, np.ndarray, np.ndarray]:
         if self.trajectory is None:
             return self.hold, self._zero, self._zero
         return self.trajectory.sample(t)

@@ -107,7 +107,7 @@ class TaskRun:
 
 def run_task(world: World, loop, reference: TaskRefFn, duration: float) -> TaskRun:
     """Step a task-law ``loop`` against ``world`` for ``duration`` s; reference(t) gives
-    (T_d (4, 4), V_d (6,), A_d (6,)) in the base frame."""
+    (T_d (pin.SE3), V_d (6,), A_d (6,)) in the base frame."""
     dt = world.config.time_step
     steps = int(round(duration / dt))
     n = world.n
@@ -122,11 +122,11 @@ def run_task(world: World, loop, reference: TaskRefFn, duration: float) -> TaskR
         q, v, _ = world.state()
         T_d, V_d, A_d = reference(tk)
         tau = loop.step(q, v, T_d, V_d, A_d, dt)
-        rec["T"][k] = law.pose(q)
+        rec["T"][k] = law.pose(q).homogeneous
         world.step(tau)
         t[k] = tk
         rec["q"][k], rec["v"][k], rec["tau"][k] = q, v, tau
-        rec["T_d"][k], rec["V_d"][k] = T_d, V_d
+        rec["T_d"][k], rec["V_d"][k] = T_d.homogeneous, V_d
         rec["error"][k], rec["error_rate"][k] = law.error, law.error_rate
         rec["manipulability"][k] = law.manipulability
     return TaskRun(t=t, **rec)

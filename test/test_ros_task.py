@@ -41,7 +41,7 @@ class TaskSystem(System):
         self.model = RobotModel.from_builtin("iiwa")
 
     def pose(self) -> np.ndarray:
-        return self.model.frame_placement(self.q(), FRAME).homogeneous
+        return self.model.frame_placement(self.q(), FRAME).homogeneous.copy()
 
     def publish_until(self, pub, msg, moved, what: str) -> None:
         """DDS may drop the first message of a new writer: publish until ``moved`` (3 tries)."""

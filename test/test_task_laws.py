@@ -55,25 +55,23 @@ def world(robot: str, q0: np.ndarray) -> World:
                              initial_positions=q0))
 
 
-def offset_pose(T0: np.ndarray) -> np.ndarray:
+def offset_pose(T0: pin.SE3) -> pin.SE3:
     """T0 moved 13.7 cm and turned 22.4° (in its own frame)."""
-    return (pin.SE3(T0) * pin.SE3(pin.exp3(np.array([0.2, -0.3, 0.15])),
-                                  np.array([0.08, -0.1, 0.05]))).homogeneous
+    return T0 * pin.SE3(pin.exp3(np.array([0.2, -0.3, 0.15])), np.array([0.08, -0.1, 0.05]))
 
 
 # --------------------------------------------------------------------------- at a state
 def reference_at(t, T_d, V_d, A_d):
     """The reference moved by t along its own twist and acceleration (second order)."""
-    T = np.eye(4)
-    T[:3, 3] = T_d[:3, 3] + V_d[:3] * t + 0.5 * A_d[:3] * t * t
-    T[:3, :3] = pin.exp3(V_d[3:] * t + 0.5 * A_d[3:] * t * t) @ T_d[:3, :3]
+    T = pin.SE3(pin.exp3(V_d[3:] * t + 0.5 * A_d[3:] * t * t) @ T_d.rotation,
+                T_d.translation + V_d[:3] * t + 0.5 * A_d[:3] * t * t)
     return T, V_d + A_d * t, A_d
 
 
 def random_case(model, law, rng):
     q = Q0[model.name] + rng.normal(size=model.n) * 0.2
     v = rng.normal(size=model.n) * 0.5
-    T_d = offset_pose(law.pose(q).copy())
+    T_d = offset_pose(law.pose(q))
     return q, v, T_d, rng.normal(size=6) * 0.3, rng.normal(size=6)
 
 
@@ -112,7 +110,7 @@ def test_se3_inverse_dynamics_makes_the_body_acceleration_equal_y(robot):
     h = 1e-6
 
     def body_twist(T_d, V_d):
-        R = T_d[:3, :3]
+        R = T_d.rotation
         return pin.Motion(R.T @ V_d[:3], R.T @ V_d[3:])
 
     def terms(q, v, s, T_d, V_d, A_d):
@@ -120,7 +118,7 @@ def test_se3_inverse_dynamics_makes_the_body_acceleration_equal_y(robot):
         pin.forwardKinematics(model.model, model.data, q, v)
         T = pin.updateFramePlacement(model.model, model.data, fid)
         V = pin.getFrameVelocity(model.model, model.data, fid, pin.LOCAL).vector
-        Te = T.actInv(pin.SE3(Ts))
+        Te = T.actInv(Ts)
         return Te.act(body_twist(Ts, Vs)).vector, V, pin.log6(Te).vector
 
     for _ in range(5):
@@ -153,14 +151,14 @@ def test_analytic_jacobian_is_the_derivative_of_the_euler_pose():
     """J_a = diag(I, E(φ)⁻¹) J_g equals ∂[p; φ(R)]/∂q by finite differences."""
     model, law = task_law("xarm6", "task_pd_gravity", ("euler_zyx", 1, "base"))
     q = Q0["xarm6"] + 0.1
-    T = law.pose(q)
+    R = law.pose(q).rotation
     J = model.frame_jacobian(q, law.task.frame)
-    B = law.task.orientation.rate_matrix(T[:3, :3], T[:3, :3])
+    B = law.task.orientation.rate_matrix(R, R)
     Ja = np.vstack((J[:3], B @ J[3:]))
 
     def x(qq):
         Tq = law.pose(qq)
-        return np.concatenate((Tq[:3, 3], euler_zyx(Tq[:3, :3])))
+        return np.concatenate((Tq.translation, euler_zyx(Tq.rotation)))
 
     h = 1e-7
     fd = np.column_stack([(x(q + h * np.eye(6)[i]) - x(q - h * np.eye(6)[i])) / (2 * h)
@@ -181,7 +179,7 @@ def test_each_task_law_regulates_to_a_pose_137_mm_and_22_degrees_away(robot, law
     bound; PD + gravity converges slower (light wrists limit its damping): 1 mm, 0.3°."""
     _, law = task_law(robot, law_name)
     loop = ControlLoop(law)
-    T_d = offset_pose(law.pose(Q0[robot]).copy())
+    T_d = offset_pose(law.pose(Q0[robot]))
     z = np.zeros(6)
     with world(robot, Q0[robot]) as w:
         run = run_task(w, loop, lambda t: (T_d, z, z), seconds)
@@ -198,7 +196,7 @@ def test_xarm6_task_error_follows_the_analytic_second_order_solution(method):
     is asserted, as for the joint-space law."""
     _, law = task_law("xarm6", "task_inverse_dynamics", ("euler_zyx", method, "base"))
     loop = ControlLoop(law)
-    T_d = offset_pose(law.pose(Q0["xarm6"]).copy())
+    T_d = offset_pose(law.pose(Q0["xarm6"]))
     z = np.zeros(6)
     with world("xarm6", Q0["xarm6"]) as w:
         run = run_task(w, loop, lambda t: (T_d, z, z), 1.0)
@@ -217,14 +215,13 @@ def test_a_10_cm_circle_in_2_s_is_tracked(robot, law_name):
     0.13 mm measured, halving when dt halves): under 0.2 mm; orientation held to 1e-3 rad."""
     _, law = task_law(robot, law_name)
     loop = ControlLoop(law)
-    T0 = law.pose(Q_CIRCLE[robot]).copy()
+    T0 = law.pose(Q_CIRCLE[robot])
     radius, w_c = 0.1, np.pi  # 2 s per turn
-    centre = T0[:3, 3] - np.array([radius, 0.0, 0.0])
+    centre = T0.translation - np.array([radius, 0.0, 0.0])
 
     def circle(t):
-        T = T0.copy()
         s, c = np.sin(w_c * t), np.cos(w_c * t)
-        T[:3, 3] = centre + radius * np.array([c, 0.0, s])
+        T = pin.SE3(T0.rotation, centre + radius * np.array([c, 0.0, s]))
         V, A = np.zeros(6), np.zeros(6)
         V[:3] = radius * w_c * np.array([-s, 0.0, c])
         A[:3] = -radius * w_c**2 * np.array([c, 0.0, s])
@@ -252,11 +249,11 @@ def test_iiwa_null_space_posture_holds_while_the_end_effector_tracks(law_name):
         _, law = task_law("iiwa", law_name, nullspace_kp=np.full(7, kp),
                           nullspace_kv=np.full(7, 2 * np.sqrt(kp)))
         loop = ControlLoop(law)
-        T0 = law.pose(Q0["iiwa"]).copy()
+        T0 = law.pose(Q0["iiwa"])
         ref = TaskReference(T0)
-        c = pin.Quaternion(T0[:3, :3])
+        c = pin.Quaternion(T0.rotation)
         quat = [c.x, c.y, c.z, c.w]
-        pts = [TaskPoint(T0[:3, 3] + [dx, 0.0, dz], quat, time_from_start=t)
+        pts = [TaskPoint(T0.translation + [dx, 0.0, dz], quat, time_from_start=t)
                for t, dx, dz in [(0.5, -0.1, 0.1), (1.0, -0.2, 0.0), (1.5, -0.1, -0.1),
                                  (2.0, 0.0, 0.0)]]
         ref.start([TaskPoint(p.position, quat, time_from_start=p.time_from_start + 2.0 * k)
@@ -278,12 +275,12 @@ def test_a_path_through_a_near_singular_configuration_keeps_torques_bounded(law_
     q_near = np.array([0.0, 0.03, 0.0, -0.04, 0.0, 0.03, 0.0])
     _, law = task_law("iiwa", law_name)
     loop = ControlLoop(law)
-    T0, Ts = law.pose(q_start).copy(), law.pose(q_near).copy()
+    T0, Ts = law.pose(q_start), law.pose(q_near)
     ref = TaskReference(T0)
     pts = []
     for T, t in ((Ts, 2.0), (T0, 4.0)):
-        c = pin.Quaternion(T[:3, :3])
-        pts.append(TaskPoint(T[:3, 3], [c.x, c.y, c.z, c.w], time_from_start=t))
+        c = pin.Quaternion(T.rotation)
+        pts.append(TaskPoint(T.translation, [c.x, c.y, c.z, c.w], time_from_start=t))
     ref.start(pts, 0.0, 0.0)
     with world("iiwa", q_start) as w:
         run = run_task(w, loop, ref.sample, 5.0)
@@ -300,8 +297,8 @@ def test_at_an_exact_singularity_the_damped_torque_is_finite_and_bounded(law_nam
     q, v, z = np.zeros(7), np.zeros(7), np.zeros(6)
     for damping in (0.05, 0.0):
         _, law = task_law("iiwa", law_name, damping=damping)
-        T_d = law.pose(q).copy()
-        T_d[:3, 3] += [0.05, 0.0, -0.05]
+        T_d = law.pose(q)
+        T_d.translation += np.array([0.05, 0.0, -0.05])
         tau = law.torque(q, v, T_d, z, z, 0.001).copy()
         assert law.manipulability < 1e-9
         if damping:

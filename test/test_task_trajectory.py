@@ -35,6 +35,12 @@ def random_points(fields: str, count: int = 3) -> list[TaskPoint]:
     return pts
 
 
+def sample(ref, t: float):
+    """(T (4, 4), V, A) of a reference (its pose is a pin.SE3)."""
+    T, V, A = ref.sample(t)
+    return T.homogeneous, V, A
+
+
 def twist_between(T0: np.ndarray, T1: np.ndarray, h: float) -> np.ndarray:
     """[ṗ; ω] (base frame) from two poses h apart."""
     return np.concatenate(((T1[:3, 3] - T0[:3, 3]) / h, pin.log3(T1[:3, :3] @ T0[:3, :3].T) / h))
@@ -47,9 +53,9 @@ def test_sampled_twist_and_acceleration_are_the_derivatives_of_the_pose(fields):
     traj = TaskTrajectory(random_points(fields), 1.0, 1.0, start)
     h = 1e-5
     for t in np.linspace(1.01, traj.end_time - 0.01, 23):
-        T, V, A = traj.sample(t)
-        Tm, Vm, _ = traj.sample(t - h)
-        Tp, Vp, _ = traj.sample(t + h)
+        T, V, A = sample(traj, t)
+        Tm, Vm, _ = sample(traj, t - h)
+        Tp, Vp, _ = sample(traj, t + h)
         np.testing.assert_allclose(V, twist_between(Tm, Tp, 2 * h), atol=1e-6)
         np.testing.assert_allclose(A, (Vp - Vm) / (2 * h), atol=1e-4)
         np.testing.assert_allclose(T[:3, :3].T @ T[:3, :3], np.eye(3), atol=1e-12)
@@ -60,14 +66,14 @@ def test_knots_are_met_with_their_twists_and_accelerations():
     start = (np.eye(4), np.zeros(6), np.zeros(6))
     traj = TaskTrajectory(pts, 0.0, 0.0, start)
     for p in pts[:-1]:
-        T, V, A = traj.sample(p.time_from_start)
+        T, V, A = sample(traj, p.time_from_start)
         np.testing.assert_allclose(T[:3, 3], p.position, atol=1e-12)
         q = quat(T[:3, :3])
         assert min(np.abs(np.subtract(q, p.quaternion)).max(),
                    np.abs(np.add(q, p.quaternion)).max()) < 1e-9
         np.testing.assert_allclose(V, p.twist, atol=1e-9)
         np.testing.assert_allclose(A, p.acceleration, atol=1e-8)
-    T, V, A = traj.sample(traj.end_time + 1.0)  # holds the last pose, at rest
+    T, V, A = sample(traj, traj.end_time + 1.0)  # holds the last pose, at rest
     np.testing.assert_allclose(T[:3, 3], pts[-1].position)
     assert not V.any() and not A.any()
 
@@ -77,7 +83,7 @@ def test_rotation_between_poses_at_rest_is_the_geodesic():
     traj = TaskTrajectory([TaskPoint([0, 0, 0], quat(R1), time_from_start=2.0)], 0.0, 0.0,
                           (np.eye(4), np.zeros(6), np.zeros(6)))
     for t in np.linspace(0.1, 1.9, 7):
-        T, V, _ = traj.sample(t)
+        T, V, _ = sample(traj, t)
         axis = pin.log3(T[:3, :3])
         np.testing.assert_allclose(axis[:2], 0.0, atol=1e-12)  # about z only, never off it
         assert 0 < axis[2] < 2.5 and V[5] > 0 and abs(V[3]) + abs(V[4]) < 1e-12
@@ -98,14 +104,14 @@ def test_bad_points_are_refused_and_the_reference_is_unchanged(point, message):
     with pytest.raises(TrajectoryError, match=message):
         ref.start([good, point] if point.time_from_start > 0.5 else [point], 0.0, 0.0)
     assert ref.trajectory is None
-    np.testing.assert_array_equal(ref.sample(0.2)[0][:3, 3], [0.1, 0.2, 0.3])
+    np.testing.assert_array_equal(sample(ref, 0.2)[0][:3, 3], [0.1, 0.2, 0.3])
 
 
 def test_a_new_trajectory_continues_from_the_current_reference_state():
     ref = TaskReference(np.eye(4))
     ref.start([TaskPoint([0.2, 0, 0], [0, 0, 0, 1], time_from_start=1.0)], 0.0, 0.0)
-    T_mid, V_mid, A_mid = ref.sample(0.5)
+    T_mid, V_mid, A_mid = sample(ref, 0.5)
     ref.start([TaskPoint([0, 0.2, 0], [0, 0, 0, 1], time_from_start=1.0)], 0.5, 0.5)
-    T, V, A = ref.sample(0.5)
+    T, V, A = sample(ref, 0.5)
     np.testing.assert_allclose(T, T_mid)
     np.testing.assert_allclose(V, V_mid, atol=1e-12)

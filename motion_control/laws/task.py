@@ -1,7 +1,9 @@
 """Task-space laws: PD + gravity, inverse dynamics with an analytic Jacobian, SE(3) inverse
-dynamics. The reference is the pose of ``task_frame``: T_d (4, 4), the twist V_d (6,) and
+dynamics. The reference is the pose of ``task_frame``: T_d (a pin.SE3), the twist V_d (6,) and
 acceleration A_d (6,) as [ṗ_d; ω_d] and [p̈_d; ω̇_d] in the base frame (6-D vectors are
 linear first, then angular, as in Pinocchio and geometry_msgs/Twist).
+
+Small-matrix products use ndarray.dot: at these sizes it costs half of ``@`` here.
 
 The seed assumes a non-redundant arm away from singularities. Here J⁻¹ is applied as
 Jᵀ(J Jᵀ + λ² I)⁻¹ with λ = 0 above the manipulability threshold w₀ (so a 6-DoF arm runs the
@@ -27,6 +29,7 @@ from motion_control.task_space import (
     damped_solve,
     manipulability,
     manipulability_damping,
+    motion_cross,
     spd_solve,
 )
 
@@ -125,16 +128,17 @@ class TaskLaw(ControlLaw):
         self.damping_sq = 0.0
         self.jacobian = np.zeros((TASK_DIM, model.n))
         self._zero = np.zeros(model.n)
+        self._zero6 = np.zeros(TASK_DIM)
 
     def hold_posture(self, q: np.ndarray) -> None:
         """Make q (n,) the null-space posture unless ``task.posture`` fixed one."""
         if not self._posture_given:
             self.posture = np.array(q, dtype=float)
 
-    def pose(self, q: np.ndarray) -> np.ndarray:
-        """T(q) (4, 4), the pose of the task frame in the base frame."""
-        pin.framesForwardKinematics(self.m, self.d, q)
-        return self.d.oMf[self.fid].homogeneous
+    def pose(self, q: np.ndarray) -> pin.SE3:
+        """T(q), the pose of the task frame in the base frame (a copy)."""
+        pin.forwardKinematics(self.m, self.d, q)
+        return pin.SE3(pin.updateFramePlacement(self.m, self.d, self.fid))
 
     def _kinematics(self, q, v, reference):
         """Forward kinematics with q̈ = 0: (T, J, V, J̇ q̇) of the task frame in ``reference``
@@ -144,7 +148,7 @@ class TaskLaw(ControlLaw):
         T = pin.updateFramePlacement(m, d, fid)
         pin.computeJointJacobians(m, d)
         J = pin.getFrameJacobian(m, d, fid, reference)
-        V = pin.getFrameVelocity(m, d, fid, reference).vector
+        V = J.dot(v)
         if reference == LWA:
             drift = pin.getFrameClassicalAcceleration(m, d, fid, LWA).vector
         else:
@@ -165,8 +169,8 @@ class TaskLaw(ControlLaw):
     def _solve(self, J, b) -> np.ndarray:
         """x = Jᵀ (J Jᵀ + λ² I)⁻¹ b (n,): J⁻¹ b on a 6-DoF arm away from singularities."""
         x, self.manipulability, self.damping_sq = damped_solve(
-            J @ J.T, b, self.task.manipulability_threshold, self.task.damping)
-        return J.T @ x
+            J.dot(J.T), b, self.task.manipulability_threshold, self.task.damping)
+        return x.dot(J)
 
 
 @register
@@ -189,22 +193,17 @@ class TaskPDGravity(TaskLaw):
         J = pin.getFrameJacobian(m, d, fid, LWA)
         self.jacobian = J
         V = pin.getFrameVelocity(m, d, fid, LWA).vector
-        R, R_d = T.rotation, T_d[:3, :3]
-        zero = np.zeros(3)
-        e_p = T_d[:3, 3] - T.translation
-        de_p = -V[:3]
         orient = self.task.orientation
-        e_R, de_R, _ = orient.evaluate(R, V[3:], R_d, zero, zero, self.tkp[3:], self.tkv[3:])
-        kp, kv = self.tkp, self.tkv
-        f_p = kp[:3] * e_p + kv[:3] * de_p
-        f_R = orient.rate_matrix(R, R_d).T @ (kp[3:] * e_R + kv[3:] * de_R)
-        tau = J.T @ np.concatenate((f_p, f_R))
+        e, de, _ = orient.evaluate6(T, V, T_d, self._zero6, self._zero6, self.tkp, self.tkv)
+        f = self.tkp * e
+        f += self.tkv * de  # K_p e − K_v ẋ: ė = −ẋ for a constant target
+        f[3:] = orient.rate_matrix(T.rotation, T_d.rotation).T.dot(f[3:])
+        tau = f.dot(J)
         tau += pin.computeGeneralizedGravity(m, d, q)
-        self.error = np.concatenate((e_p, e_R))
-        self.error_rate = np.concatenate((de_p, de_R))
+        self.error, self.error_rate = e, de
         if self.redundant:
-            tau0 = pin.crba(m, d, q) @ self._posture_acceleration(q, v)
-            tau0 -= self._solve(J, J @ tau0)
+            tau0 = pin.crba(m, d, q).dot(self._posture_acceleration(q, v))
+            tau0 -= self._solve(J, J.dot(tau0))
             tau += tau0
         else:
             self.manipulability = abs(float(np.linalg.det(J)))
@@ -226,32 +225,25 @@ class TaskInverseDynamics(TaskLaw):
 
     def torque(self, q, v, T_d, V_d, A_d, dt):
         T, J, V, drift = self._kinematics(q, v, LWA)
-        kp, kv = self.tkp, self.tkv
-        e_p = T_d[:3, 3] - T.translation
-        de_p = V_d[:3] - V[:3]
-        a_p = A_d[:3] + kv[:3] * de_p + kp[:3] * e_p
-        e_R, de_R, a_R = self.task.orientation.evaluate(
-            T.rotation, V[3:], T_d[:3, :3], V_d[3:], A_d[3:], kp[3:], kv[3:])
-        b = np.concatenate((a_p, a_R))
+        e, de, b = self.task.orientation.evaluate6(T, V, T_d, V_d, A_d, self.tkp, self.tkv)
         b -= drift
+        self.error, self.error_rate = e, de
+        if not self.redundant:
+            return pin.rnea(self.m, self.d, q, v, self._solve(J, b))
         qdd0 = self._posture_acceleration(q, v)
-        if self.redundant:
-            b -= J @ qdd0
+        b -= J.dot(qdd0)
         y = self._solve(J, b)
         y += qdd0
-        self.error = np.concatenate((e_p, e_R))
-        self.error_rate = np.concatenate((de_p, de_R))
         return pin.rnea(self.m, self.d, q, v, y)
 
 
 def body_twist(R_d: np.ndarray, V_d: np.ndarray, A_d: np.ndarray) -> tuple[np.ndarray, ...]:
     """The desired body twist 𝒱_d = [R_dᵀ ṗ_d; R_dᵀ ω_d] and its derivative
     𝒱̇_d = [R_dᵀ p̈_d − ω_b × v_b; R_dᵀ ω̇_d] (6,) each, from base-frame [ṗ; ω], [p̈; ω̇]."""
-    Rt = R_d.T
-    v_b, w_b = Rt @ V_d[:3], Rt @ V_d[3:]
-    dv_b = Rt @ A_d[:3]
-    dv_b -= cross(w_b, v_b)
-    return np.concatenate((v_b, w_b)), np.concatenate((dv_b, Rt @ A_d[3:]))
+    Vb = V_d.reshape(2, 3).dot(R_d)  # rows (R_dᵀ ṗ)ᵀ, (R_dᵀ ω)ᵀ
+    dVb = A_d.reshape(2, 3).dot(R_d)
+    dVb[0] -= cross(Vb[1], Vb[0])
+    return Vb.ravel(), dVb.ravel()
 
 
 @register
@@ -280,41 +272,38 @@ class SE3InverseDynamics(TaskLaw):
 
     def torque(self, q, v, T_d, V_d, A_d, dt):
         T, J, V, drift = self._kinematics(q, v, LOCAL)
-        Td = pin.SE3(T_d[:3, :3], T_d[:3, 3])
-        Vd_b, dVd_b = body_twist(Td.rotation, V_d, A_d)
-        Te = T.actInv(Td)
+        Vd_b, dVd_b = body_twist(T_d.rotation, V_d, A_d)
+        Te = T.actInv(T_d)
+        Ad = Te.action  # [Ad_{T⁻¹T_d}] (6, 6)
         X_e = pin.log6(Te).vector
-        ad_V = Te.act(pin.Motion(Vd_b))
-        AdV = ad_V.vector
-        V_e = AdV - V
-        y = Te.act(pin.Motion(dVd_b)).vector
-        y -= pin.Motion(V).cross(ad_V).vector
+        adv = Ad.dot(Vd_b)
+        V_e = adv - V
+        y = Ad.dot(dVd_b)
+        y -= motion_cross(V, adv)  # − ad_𝒱 [Ad] 𝒱_d
         y += self.tkp * X_e
         y += self.tkv * V_e
         if self.integrates:
             y += self.tki * self.integral.add(X_e, dt)
-        qdd0 = self._posture_acceleration(q, v)
+        self.error, self.error_rate = X_e, V_e
         y -= drift
+        qdd0 = self._posture_acceleration(q, v)
         if self.redundant:
-            y -= J @ qdd0
-        w, _ = manipulability(J @ J.T)
+            y -= J.dot(qdd0)
+        JT = J.T
+        w, _ = manipulability(J.dot(JT))
         lam2 = manipulability_damping(w, self.task.manipulability_threshold, self.task.damping)
         self.manipulability, self.damping_sq = w, lam2
-        lam_inv = J @ pin.computeMinverse(self.m, self.d, q) @ J.T  # Λ⁻¹ = J M⁻¹ Jᵀ
+        lam_inv = J.dot(pin.computeMinverse(self.m, self.d, q)).dot(JT)  # Λ⁻¹ = J M⁻¹ Jᵀ
         if lam2 > 0.0:
             lam_inv += lam2 * np.eye(TASK_DIM)
-        f = spd_solve(lam_inv, y)  # Λ (y − J̇q̇ − J q̈₀)
-        self.error = X_e
-        self.error_rate = V_e
-        tau = J.T @ f
+        tau = spd_solve(lam_inv, y).dot(J)  # Jᵀ Λ (y − J̇q̇ − J q̈₀)
         tau += pin.rnea(self.m, self.d, q, v, qdd0)
         return tau
 
     def task_dynamics(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(Λ (6, 6), η (6,)) in the EE frame: Λ = (J M⁻¹ Jᵀ)⁻¹, η = Λ(J M⁻¹ h − J̇ q̇)."""
         _, J, _, drift = self._kinematics(q, v, LOCAL)
-        J = J.copy()
-        drift = drift.copy()
+        J, drift = J.copy(), drift.copy()
         M = pin.crba(self.m, self.d, q)
         h = pin.nonLinearEffects(self.m, self.d, q, v)
         Minv_JT = np.linalg.solve(M, J.T)

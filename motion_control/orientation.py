@@ -176,10 +176,10 @@ def make_orientation_error(name: str, euler_method: int = 1,
     applies to axis_angle and quaternion, euler_method 1 or 2 to euler_zyx."""
     if frame not in ("ee", "base"):
         raise MotionControlError(f"task.error_frame must be 'ee' or 'base', got {frame!r}")
+    if euler_method not in (1, 2):  # checked whatever the representation
+        raise MotionControlError(f"task.euler_method must be 1 (φ_d − φ) or 2 (φ(Rᵀ R_d)), "
+                                 f"got {euler_method!r}")
     if name == "euler_zyx":
-        if euler_method not in (1, 2):
-            raise MotionControlError(f"task.euler_method must be 1 (φ_d − φ) or 2 (φ(Rᵀ R_d)), "
-                                     f"got {euler_method!r}")
         return EulerZYX1() if euler_method == 1 else EulerZYX2()
     if name == "axis_angle":
         return AxisAngle(frame)

@@ -308,6 +308,30 @@ def test_at_an_exact_singularity_the_damped_torque_is_finite_and_bounded(law_nam
             assert not (np.isfinite(tau).all() and np.abs(tau).max() < 300)
 
 
+def test_se3_integral_removes_the_pose_error_a_constant_disturbance_leaves():
+    """A constant disturbance torque τ_d = M(q₀) · 1 rad/s² (xarm6; its wrist is too light for
+    a flat one): without K_i the pose settles off the target (by ~M⁻¹τ_d/K_p ≈ 0.01);
+    with K_i = 200 (< K_p K_d = 2000) the error goes to zero."""
+    final = {}
+    for ki in (0.0, 200.0):
+        gains = make_task_gains(natural_frequency=OMEGA, ki=ki, integral_limit=1.0)
+        _, law = task_law("xarm6", "se3_inverse_dynamics", gains=gains)
+        loop = ControlLoop(law)
+        T_d = law.pose(Q0["xarm6"])
+        z = np.zeros(6)
+        model = RobotModel.from_builtin("xarm6")
+        cfg = WorldConfig(str(builtin_urdf_path("xarm6")), joints=model.joint_names,
+                          initial_positions=Q0["xarm6"],
+                          disturbance=np.diag(model.mass_matrix(Q0["xarm6"])).tolist())
+        with World(cfg) as w:
+            run = run_task(w, loop, lambda t: (T_d, z, z), 4.0)
+        final[ki] = np.abs(run.error[-1]).max()
+    assert final[0.0] > 1e-3 and final[200.0] < 1e-5, final
+    with pytest.raises(GainError, match="Routh-Hurwitz"):
+        task_law("xarm6", "se3_inverse_dynamics",
+                 gains=make_task_gains(natural_frequency=OMEGA, ki=3000.0))
+
+
 # --------------------------------------------------------------------------- refusals
 def test_task_law_refusals_name_the_problem():
     model = RobotModel.from_builtin("iiwa")
@@ -323,3 +347,29 @@ def test_task_law_refusals_name_the_problem():
     with pytest.raises(ModelError, match="only 1 joints"):
         make_law("task_inverse_dynamics", pendulum, make_gains(1),
                  task=default_task_config(pendulum, "tip"))
+
+
+@pytest.mark.parametrize(("change", "message"), [
+    ({"task_frame": "nope"}, "frame 'nope' is not in the model"),
+    ({"task_frame": 3}, "task_frame must be a string"),
+    ({"orientation_error": "rpy"}, "orientation_error must be euler_zyx, axis_angle or quat"),
+    ({"task.euler_method": 3}, "task.euler_method must be 1"),
+    ({"task.error_frame": "tool"}, "task.error_frame must be 'ee' or 'base'"),
+    ({"task.kp": [1.0] * 4, "task.natural_frequency": 0.0}, "task.kp has 4 values"),
+    ({"task.natural_frequency": -1.0}, "task.natural_frequency[0] = -1 is not positive"),
+    ({"task.posture": [0.0] * 3}, "task.posture"),
+    ({"task.nullspace_kp": -1.0}, "must be >= 0"),
+    ({"task.damping": -0.1}, "task.damping and task.manipulability_threshold must be >= 0"),
+    ({"controller": "se3_inverse_dynamics", "task.ki": 1e4}, "Routh-Hurwitz"),
+    ({"task.kv": "fast"}, "task.kv must be a number or a list of numbers"),
+])
+def test_task_settings_are_validated_whatever_the_law(change, message):
+    """Checked even while a joint law runs, so a later switch to a task law cannot fail."""
+    from motion_control import settings
+
+    model = RobotModel.from_builtin("iiwa")
+    values = {"controller": "inverse_dynamics", **change}
+    with pytest.raises(Exception, match=message.replace("[", r"\[").replace("(", r"\(")):
+        settings.build(model, values)
+    assert settings.build(model, {"controller": "task_inverse_dynamics"}).law.name == \
+        "task_inverse_dynamics"

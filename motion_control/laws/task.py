@@ -265,6 +265,13 @@ class SE3InverseDynamics(TaskLaw):
     def __init__(self, model: RobotModel, gains: Gains, task: TaskConfig) -> None:
         super().__init__(model, gains, task)
         self.integrates = bool((self.tki > 0).any())
+        if self.integrates:  # per axis s³ + K_d s² + K_p s + K_i: Hurwitz iff K_i < K_p K_d
+            bad = np.flatnonzero(self.tki >= self.tkp * self.tkv)
+            if bad.size:
+                i = int(bad[0])
+                raise GainError(f"se3_inverse_dynamics needs task.ki < task.kp task.kv on every "
+                                f"axis (Routh-Hurwitz); axis {i}: {self.tki[i]:g} >= "
+                                f"{self.tkp[i] * self.tkv[i]:g}")
         self.integral = Integrator(task.gains.integral_limit)
 
     def reset(self) -> None:

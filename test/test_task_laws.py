@@ -324,7 +324,7 @@ def test_se3_integral_removes_the_pose_error_a_constant_disturbance_leaves():
                           initial_positions=Q0["xarm6"],
                           disturbance=np.diag(model.mass_matrix(Q0["xarm6"])).tolist())
         with World(cfg) as w:
-            run = run_task(w, loop, lambda t: (T_d, z, z), 4.0)
+            run = run_task(w, loop, lambda t, T_d=T_d, z=z: (T_d, z, z), 4.0)
         final[ki] = np.abs(run.error[-1]).max()
     assert final[0.0] > 1e-3 and final[200.0] < 1e-5, final
     with pytest.raises(GainError, match="Routh-Hurwitz"):

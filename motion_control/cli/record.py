@@ -24,6 +24,10 @@ DEFAULT_TOPICS = {
     "/motion_controller/joint_trajectory": "trajectory_msgs/msg/JointTrajectory",
     "/motion_controller/reference": "sensor_msgs/msg/JointState",
     "/motion_controller/error": "sensor_msgs/msg/JointState",
+    "/motion_controller/task_trajectory": "trajectory_msgs/msg/MultiDOFJointTrajectory",
+    "/motion_controller/target_pose": "geometry_msgs/msg/PoseStamped",
+    "/motion_controller/task_reference": "geometry_msgs/msg/PoseStamped",
+    "/motion_controller/task_error": "sensor_msgs/msg/JointState",
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
     "/parameter_events": "rcl_interfaces/msg/ParameterEvent",
 }

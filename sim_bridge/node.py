@@ -199,10 +199,15 @@ class SimNode(Node):
 
     def _check_lockstep(self) -> None:
         since = self._awaiting_since
-        if since is None or time.perf_counter() - since < self.lockstep_timeout:
+        if since is None:
             return
-        if self._last_cmd is None:  # no controller yet: offer the state again, do not move
+        if self._last_cmd is None:
+            # No controller yet: offer the state again every tick, without moving. A
+            # controller still discovering us then sees states more often than its
+            # state_timeout, so it never turns stale and sends us its safe command.
             self._publish_state()
+            return
+        if time.perf_counter() - since < self.lockstep_timeout:
             return
         if not self._timed_out:
             self._timed_out = True

@@ -356,6 +356,43 @@ def test_watchdog_stops_motion_when_states_go_stale_and_resumes(system):
     assert "states are back" in system.procs[1].output()
 
 
+def test_sim_killed_mid_trajectory_stops_motion_and_a_new_sim_is_taken_up_without_a_spike(
+        system):
+    """SIGKILL the sim halfway through a move. Within state_timeout (0.1 s) plus a watchdog
+    tick the controller commands zero torque. A new sim starts at Q0, away from where the arm
+    was: the controller holds it there, so its first command is exactly g(Q0) (e = ė = 0),
+    not K_p times the 0.2 rad gap to the old reference."""
+    import time
+
+    system.wait_sim_time(0.2)
+    goal = Q0 + np.array([0.4, -0.3, 0.4, 0.4, 0.0, 0.3, 0.0])
+    system.send([goal], [2.0])
+    system.wait_sim_time(system.sim_time() + 1.0)
+    assert np.abs(system.q() - Q0).max() > 0.1  # moving
+    n_cmd = len(system.commands)
+    killed = time.monotonic()
+    system.procs[0].stop(signal.SIGKILL)
+    zero_at = []
+
+    def first_zero():
+        if not zero_at and any(c == [0.0] * 7 for c in system.commands[n_cmd:]):
+            zero_at.append(time.monotonic())
+        return bool(zero_at)
+
+    system.probe.wait_for(first_zero, 5, "a zero-torque command")
+    assert zero_at[0] - killed < 0.1 + 0.02 + 0.15  # timeout + watchdog tick + delivery
+    n_cmd = len(system.commands)
+    system.start_sim()
+    zero = [0.0] * 7
+    system.probe.wait_for(lambda: sum(c != zero for c in system.commands[n_cmd:]) > 200, 20,
+                          "the loop to run again")
+    resumed = [c for c in system.commands[n_cmd:] if c != zero]
+    g = RobotModel.from_builtin("iiwa").gravity(Q0)
+    np.testing.assert_allclose(resumed[0], g, atol=1e-6)
+    np.testing.assert_allclose(system.q(), Q0, atol=1e-3)  # held where the new sim put it
+    assert system.non_finite_commands == 0
+
+
 # --------------------------------------------------------------------------- realtime
 @pytest.mark.system_args(sim_args=("-p", "mode:=realtime"))
 def test_realtime_mode_runs_at_wall_clock_and_holds(system):
@@ -537,12 +574,16 @@ def test_random_parameter_sets_are_applied_whole_or_refused(system):
 
     rng = random.Random(7)
     names = ["controller", "kp", "kv", "ki", "natural_frequency", "damping_ratio",
-             "effort_limit", "integral_limit", "state_timeout", "monitor_every", "no_such_param"]
+             "effort_limit", "integral_limit", "state_timeout", "monitor_every", "no_such_param",
+             "task_frame", "orientation_error", "task.kp", "task.natural_frequency",
+             "task.posture", "task.damping", "task.euler_method", "task.error_frame"]
     values = [1, -1, 0, 2.5, -3.0, float("nan"), float("inf"), "pd", "pid_inverse_dynamics",
-              "nonsense", True, [1.0] * 7, [1.0] * 3, [-1.0] * 7, [5e5] * 7, [1e-9] * 7]
+              "nonsense", True, [1.0] * 7, [1.0] * 3, [-1.0] * 7, [5e5] * 7, [1e-9] * 7,
+              "task_inverse_dynamics", "se3_inverse_dynamics", "lbr_iiwa_link_7", "quaternion",
+              "euler_zyx", "ee", [50.0] * 6, [0.0] * 6, 2]
     getter = system.probe.node.create_client(GetParameters, "/motion_controller/get_parameters")
     system.wait_sim_time(0.2)
-    for _ in range(40):
+    for _ in range(60):
         change = {rng.choice(names): rng.choice(values)}
         results = system.set_params(**change)
         name, value = next(iter(change.items()))

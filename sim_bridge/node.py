@@ -31,6 +31,17 @@ from sim_bridge.world import CommandError, World, WorldConfig
 THROTTLE = 1.0
 
 
+def _effort_limit(value):
+    """The sim's actuator limit: 0 (the default) the URDF's, inf none, else the values."""
+    if np.size(value) == 1:
+        x = float(np.ravel(value)[0])
+        if x == 0:
+            return "urdf"
+        if x == np.inf:
+            return None
+    return value
+
+
 class SimNode(Node):
     """The sim_bridge node."""
 
@@ -78,7 +89,7 @@ class SimNode(Node):
             viscous_friction=p["viscous_friction"], coulomb_friction=p["coulomb_friction"],
             disturbance=p["disturbance"], payload_mass=p["payload_mass"],
             payload_link=p["payload_link"],
-            effort_limit=None if np.size(limit) == 1 and np.ravel(limit)[0] == 0 else limit,
+            effort_limit=_effort_limit(limit),
             position_noise=p["position_noise"], velocity_noise=p["velocity_noise"],
             seed=p["seed"]))
         self.mode = p["mode"]
@@ -199,15 +210,10 @@ class SimNode(Node):
 
     def _check_lockstep(self) -> None:
         since = self._awaiting_since
-        if since is None:
+        if since is None or time.perf_counter() - since < self.lockstep_timeout:
             return
-        if self._last_cmd is None:
-            # No controller yet: offer the state again every tick, without moving. A
-            # controller still discovering us then sees states more often than its
-            # state_timeout, so it never turns stale and sends us its safe command.
+        if self._last_cmd is None:  # no controller yet: offer the state again, do not move
             self._publish_state()
-            return
-        if time.perf_counter() - since < self.lockstep_timeout:
             return
         if not self._timed_out:
             self._timed_out = True

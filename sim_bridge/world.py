@@ -36,7 +36,8 @@ class WorldConfig:
     disturbance: float | Sequence[float] = 0.0  # constant τ_dist added to every command
     payload_mass: float = 0.0  # kg added at the centre of mass of payload_link
     payload_link: str = ""
-    effort_limit: float | Sequence[float] | None = None  # actuator limit; None = no limit
+    # actuator limit; None = no limit, "urdf" = each joint's URDF effort (0 there: none)
+    effort_limit: float | Sequence[float] | str | None = None
     position_noise: float = 0.0  # std of Gaussian noise on measured q (rad)
     velocity_noise: float = 0.0  # std of Gaussian noise on measured q̇ (rad/s)
     seed: int = 0
@@ -109,8 +110,16 @@ class World:
         self.viscous = _per_joint("viscous_friction", cfg.viscous_friction, n)
         self.coulomb = _per_joint("coulomb_friction", cfg.coulomb_friction, n)
         self.disturbance = _per_joint("disturbance", cfg.disturbance, n)
-        self.effort_limit = (np.full(n, np.inf) if cfg.effort_limit is None
-                             else _per_joint("effort_limit", cfg.effort_limit, n))
+        if cfg.effort_limit is None:
+            self.effort_limit = np.full(n, np.inf)
+        elif isinstance(cfg.effort_limit, str):
+            if cfg.effort_limit != "urdf":
+                raise ValueError(f"effort_limit must be numbers, None or 'urdf', got "
+                                 f"{cfg.effort_limit!r}")
+            urdf = [p.getJointInfo(self.body, j, physicsClientId=c)[10] for j in self.indices]
+            self.effort_limit = np.array([f if f > 0 else np.inf for f in urdf])
+        else:
+            self.effort_limit = _per_joint("effort_limit", cfg.effort_limit, n)
         self._limited = bool(np.isfinite(self.effort_limit).any())
         self._friction = bool(self.viscous.any() or self.coulomb.any())
         self._disturbed = bool(self.disturbance.any())

@@ -359,37 +359,52 @@ def test_watchdog_stops_motion_when_states_go_stale_and_resumes(system):
 def test_sim_killed_mid_trajectory_stops_motion_and_a_new_sim_is_taken_up_without_a_spike(
         system):
     """SIGKILL the sim halfway through a move. Within state_timeout (0.1 s) plus a watchdog
-    tick the controller commands zero torque. A new sim starts at Q0, away from where the arm
-    was: the controller holds it there, so its first command is exactly g(Q0) (e = ė = 0),
-    not K_p times the 0.2 rad gap to the old reference."""
+    tick the controller commands zero torque. A new sim starts at Q0, far from the old
+    reference: the controller holds where the new arm is (q_d = q of the first state it
+    takes), so its first command is the law's torque for e = 0, checked exactly, and stays
+    near g(q), not K_p times the gap to the old reference. (Until the controller sees the new
+    sim, its zero-torque safe command lets the new lockstep arm sag a little: that is the
+    configured safe command acting, and the controller then holds where the arm is.)"""
     import time
 
+    import yaml
+
+    values = yaml.safe_load(IIWA.read_text())["/**"]["ros__parameters"]
+    model = RobotModel.from_builtin("iiwa")
     system.wait_sim_time(0.2)
     goal = Q0 + np.array([0.4, -0.3, 0.4, 0.4, 0.0, 0.3, 0.0])
     system.send([goal], [2.0])
     system.wait_sim_time(system.sim_time() + 1.0)
-    assert np.abs(system.q() - Q0).max() > 0.1  # moving
+    q_mid = system.q()
+    assert np.abs(q_mid - Q0).max() > 0.1  # moving
     n_cmd = len(system.commands)
     killed = time.monotonic()
     system.procs[0].stop(signal.SIGKILL)
+    zero = [0.0] * 7
     zero_at = []
 
     def first_zero():
-        if not zero_at and any(c == [0.0] * 7 for c in system.commands[n_cmd:]):
+        if not zero_at and any(c == zero for c in system.commands[n_cmd:]):
             zero_at.append(time.monotonic())
         return bool(zero_at)
 
     system.probe.wait_for(first_zero, 5, "a zero-torque command")
     assert zero_at[0] - killed < 0.1 + 0.02 + 0.15  # timeout + watchdog tick + delivery
-    n_cmd = len(system.commands)
+    n_ref = len(system.references)
     system.start_sim()
-    zero = [0.0] * 7
-    system.probe.wait_for(lambda: sum(c != zero for c in system.commands[n_cmd:]) > 200, 20,
+    system.probe.wait_for(lambda: len(system.references) > n_ref + 300, 20,
                           "the loop to run again")
-    resumed = [c for c in system.commands[n_cmd:] if c != zero]
-    g = RobotModel.from_builtin("iiwa").gravity(Q0)
-    np.testing.assert_allclose(resumed[0], g, atol=1e-6)
-    np.testing.assert_allclose(system.q(), Q0, atol=1e-3)  # held where the new sim put it
+    first = system.references[n_ref]
+    states = {stamp(s): s for s in system.states[-3000:]}
+    st = states[stamp(first)]
+    np.testing.assert_array_equal(first.position, st.position[:7])  # holds where it is
+    np.testing.assert_allclose(first.effort, expected_torque(model, "inverse_dynamics", values,
+                                                            st, first), atol=1e-9)
+    g = model.gravity(np.array(st.position[:7]))
+    assert np.abs(np.array(first.effort) - g).max() < 5.0  # bounded: no K_p · 0.3 rad spike
+    q_hold = np.array(st.position[:7])
+    np.testing.assert_allclose(system.q(), q_hold, atol=2e-3)  # and it holds there
+    assert np.abs(q_hold - q_mid).max() > 0.1  # (the new sim really is elsewhere)
     assert system.non_finite_commands == 0
 
 

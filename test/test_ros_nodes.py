@@ -544,6 +544,32 @@ def test_two_robots_in_two_namespaces_do_not_cross_talk(tmp_path):
         assert code == 0 and "Traceback" not in out, out
 
 
+def test_remapped_topics_carry_the_loop(tmp_path):
+    """-r joint_states:=/arm/states and -r effort_controller/commands:=/arm/torque on both
+    nodes: the lockstep loop runs on the new names only (sim time advances only when the
+    controller answers)."""
+    domain = fresh_domain()
+    probe = Probe(domain)
+    seen: dict[str, list] = {"/arm/states": [], "/joint_states": [], "/arm/torque": []}
+    for topic in ("/arm/states", "/joint_states"):
+        probe.node.create_subscription(JointState, topic, seen[topic].append, 100)
+    probe.node.create_subscription(Float64MultiArray, "/arm/torque", seen["/arm/torque"].append,
+                                   100)
+    remap = ["-r", "joint_states:=/arm/states", "-r", "effort_controller/commands:=/arm/torque"]
+    procs = [Proc(name, ["--ros-args", "--params-file", str(IIWA), *remap], domain, tmp_path)
+             for name in ("sim", "controller")]
+    try:
+        probe.wait_for(lambda: seen["/arm/states"] and stamp(seen["/arm/states"][-1]) > 0.5,
+                       60, "the loop on the remapped topics")
+        probe.wait_for(lambda: len(seen["/arm/torque"]) > 10, 10, "commands on /arm/torque")
+        assert not seen["/joint_states"]
+    finally:
+        outs = [(p.stop(), p.output()) for p in procs]
+        probe.close()
+    for code, out in outs:
+        assert code == 0 and "Traceback" not in out, out
+
+
 # --------------------------------------------------------------------------- process faults
 @pytest.mark.system_args(sim_args=("-p", "mode:=realtime"))
 def test_killed_controller_means_zero_torque_and_a_new_one_takes_over_without_a_jump(system):

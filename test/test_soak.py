@@ -1,0 +1,29 @@
+"""The CI version of bench/soak.py: 20 s of lockstep and 10 s of realtime with a trajectory
+every second and a law switch every 5 s (joint and task laws). Same checks as the 10-minute
+benchmark: nodes alive, RSS growth < 5 % after warm-up, missed deadlines not rising,
+tracking error bounded for every law."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.timeout(240)
+
+_spec = importlib.util.spec_from_file_location(
+    "soak", Path(__file__).resolve().parent.parent / "bench" / "soak.py")
+soak = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(soak)
+
+
+@pytest.mark.parametrize(("seconds", "realtime"), [(20.0, False), (10.0, True)])
+def test_short_soak_keeps_memory_flat_and_every_law_bounded(tmp_path, seconds, realtime):
+    result = soak.run(seconds, realtime, log_dir=tmp_path, quiet=True)
+    assert result.alive
+    assert result.switches >= int(seconds // 5) and result.trajectories >= int(seconds) - 1
+    assert len(result.max_errors()) >= 2  # more than one law ran
+    assert not result.failures(realtime), (result.failures(realtime),
+                                           [(w.t, w.rss, w.law, w.max_error, w.missed)
+                                            for w in result.windows])

@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import os
 import random
-import signal
 import subprocess
 import sys
 import time
@@ -113,6 +112,7 @@ def run(sim_seconds: float, realtime: bool, seed: int = 1, log_dir: Path | None 
     from sensor_msgs.msg import JointState
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+    from motion_control.cli.demo import stop
     from motion_control.model import RobotModel
 
     rng = np.random.default_rng(seed)
@@ -228,15 +228,7 @@ def run(sim_seconds: float, realtime: bool, seed: int = 1, log_dir: Path | None 
     finally:
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
-        for p in procs:
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-        for p in procs:
-            try:
-                p.wait(20)
-            except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
-                p.wait(5)
+        stop(procs)
     return result
 
 

@@ -23,7 +23,7 @@ import pinocchio as pin
 
 from motion_control.errors import TrajectoryError
 from motion_control.task_space import so3_right_jacobian_dot
-from motion_control.trajectory import cubic, knot_velocities, quintic
+from motion_control.trajectory import check_fields_and_times, cubic, knot_velocities, quintic
 
 UNIT_TOLERANCE = 1e-3  # |‖q‖ − 1| accepted (and normalised) in an orientation quaternion
 
@@ -67,30 +67,16 @@ def validate_task_points(points: Sequence[TaskPoint]) -> str:
     """Check the points whole; return their field set "p", "pv" or "pva"."""
     if not points:
         raise TrajectoryError("task trajectory has no points")
-    fields, prev = None, -np.inf
+    fields = check_fields_and_times(
+        [(len(p.twist) > 0, len(p.acceleration) > 0, p.time_from_start) for p in points])
     for i, p in enumerate(points):
-        f = "p" + ("v" if len(p.twist) else "") + ("a" if len(p.acceleration) else "")
-        if f == "pa":
-            raise TrajectoryError(f"point {i}: accelerations given without velocities")
-        if fields is None:
-            fields = f
-        elif f != fields:
-            raise TrajectoryError(f"point {i} gives fields {f!r} but point 0 gives {fields!r}; "
-                                  "every point must give the same fields")
-        t = float(p.time_from_start)
-        if not np.isfinite(t) or t < 0:
-            raise TrajectoryError(f"point {i}: time_from_start {t} must be finite and >= 0")
-        if t <= prev:
-            raise TrajectoryError(f"point {i}: time_from_start {t} is not after the previous "
-                                  f"point's {prev}; it must be strictly increasing")
-        prev = t
         _finite("position", p.position, 3, i)
         unit_quaternion_matrix(p.quaternion, f"point {i}")
-        if "v" in f:
+        if "v" in fields:
             _finite("twist", p.twist, 6, i)
-        if "a" in f:
+        if "a" in fields:
             _finite("acceleration", p.acceleration, 6, i)
-    return fields or "p"
+    return fields
 
 
 def _hermite_angular_velocities(times: np.ndarray, R: list[np.ndarray],

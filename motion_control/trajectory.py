@@ -70,6 +70,32 @@ def _array(name: str, values: Sequence[float], n: int, i: int) -> np.ndarray:
     return arr
 
 
+def check_fields_and_times(points: Sequence[tuple[bool, bool, float]]) -> str:
+    """The field set ("p", "pv" or "pva") that every point must share, from (velocities given,
+    accelerations given, time_from_start) per point; TrajectoryError for accelerations without
+    velocities, mixed fields, or times that are negative, non-finite or not strictly
+    increasing."""
+    fields = None
+    prev = -np.inf
+    for i, (has_v, has_a, t) in enumerate(points):
+        f = "p" + ("v" if has_v else "") + ("a" if has_a else "")
+        if f == "pa":
+            raise TrajectoryError(f"point {i}: accelerations given without velocities")
+        if fields is None:
+            fields = f
+        elif f != fields:
+            raise TrajectoryError(f"point {i} gives fields {f!r} but point 0 gives {fields!r}; "
+                                  "every point must give the same fields")
+        t = float(t)
+        if not np.isfinite(t) or t < 0:
+            raise TrajectoryError(f"point {i}: time_from_start {t} must be finite and >= 0")
+        if t <= prev:
+            raise TrajectoryError(f"point {i}: time_from_start {t} is not after the previous "
+                                  f"point's {prev}; it must be strictly increasing")
+        prev = t
+    return fields or "p"
+
+
 def validate(joint_names: Sequence[str], points: Sequence[Point],
              known: Sequence[str]) -> tuple[list[int], str]:
     """Check a trajectory whole; return the model indices of its joints and its field set.
@@ -89,30 +115,15 @@ def validate(joint_names: Sequence[str], points: Sequence[Point],
     unknown = [j for j in names if j not in known]
     if unknown:
         raise TrajectoryError(f"unknown joint names {unknown}; the controller has {list(known)}")
-    fields = None
-    prev = -np.inf
+    fields = check_fields_and_times(
+        [(len(p.velocities) > 0, len(p.accelerations) > 0, p.time_from_start) for p in points])
     for i, p in enumerate(points):
-        f = "p" + ("v" if len(p.velocities) else "") + ("a" if len(p.accelerations) else "")
-        if f == "pa":
-            raise TrajectoryError(f"point {i}: accelerations given without velocities")
-        if fields is None:
-            fields = f
-        elif f != fields:
-            raise TrajectoryError(f"point {i} gives fields {f!r} but point 0 gives {fields!r}; "
-                                  "every point must give the same fields")
-        t = float(p.time_from_start)
-        if not np.isfinite(t) or t < 0:
-            raise TrajectoryError(f"point {i}: time_from_start {t} must be finite and >= 0")
-        if t <= prev:
-            raise TrajectoryError(f"point {i}: time_from_start {t} is not after the previous "
-                                  f"point's {prev}; it must be strictly increasing")
-        prev = t
         _array("positions", p.positions, len(names), i)
-        if "v" in f:
+        if "v" in fields:
             _array("velocities", p.velocities, len(names), i)
-        if "a" in f:
+        if "a" in fields:
             _array("accelerations", p.accelerations, len(names), i)
-    return [list(known).index(j) for j in names], fields or "p"
+    return [list(known).index(j) for j in names], fields
 
 
 class JointTrajectory:

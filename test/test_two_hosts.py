@@ -12,12 +12,13 @@ import contextlib
 import json
 import os
 import shutil
-import signal
 import subprocess
 import sys
 import time
 
 import pytest
+
+from motion_control.cli.demo import stop
 
 from ros_helpers import CONFIG, fresh_domain
 
@@ -115,15 +116,7 @@ def run_pair(tmp_path, domain: int, ns_sim: str | None, ns_ctl: str | None,
         assert out.returncode == 0, out.stderr
         return json.loads(out.stdout.strip().splitlines()[-1])
     finally:
-        for p in procs:
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(p.pid, signal.SIGINT)
-        for p in procs:
-            try:
-                p.wait(15)
-            except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
-                p.wait(5)
+        stop(procs)  # SIGINT, then SIGKILL of the group after 10 s
 
 
 def test_the_loop_closes_between_two_hosts_and_its_latency_is_reported(tmp_path):

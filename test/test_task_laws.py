@@ -242,7 +242,7 @@ def test_a_10_cm_circle_in_2_s_is_tracked(robot, law_name):
 @pytest.mark.parametrize("law_name", ["task_inverse_dynamics", "se3_inverse_dynamics"])
 def test_iiwa_null_space_posture_holds_while_the_end_effector_tracks(law_name):
     """Three laps of a 20 cm diamond in the x–z plane: with the posture term the arm comes
-    back to its start configuration (each joint within 0.03 rad); without it the self-motion
+    back to its start configuration (each joint within 1 mrad); without it the self-motion
     drifts (> 0.2 rad)."""
     drift = {}
     for kp in (25.0, 0.0):
@@ -263,7 +263,7 @@ def test_iiwa_null_space_posture_holds_while_the_end_effector_tracks(law_name):
         drift[kp] = np.abs(run.q[-1] - Q0["iiwa"]).max()
         if kp:
             assert run.position_error[-1] < 1e-4
-    assert drift[25.0] < 0.03 < 0.2 < drift[0.0], drift
+    assert drift[25.0] < 1e-3 and drift[0.0] > 0.2, drift  # measured 1e-4..3e-4 vs 0.9..2.6
 
 
 @pytest.mark.parametrize("law_name", ["task_inverse_dynamics", "se3_inverse_dynamics"])

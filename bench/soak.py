@@ -134,7 +134,9 @@ def run(sim_seconds: float, realtime: bool, seed: int = 1, log_dir: Path | None 
     ex.add_node(node)
     model = RobotModel.from_builtin("iiwa")
     T0 = model.frame_placement(Q0, FRAME)
-    state = {"t": -1.0, "q": Q0.copy(), "err": 0.0, "missed": 0}
+    # joint error: max over the window; task error: the latest (settled) value. Kept apart:
+    # after a switch, queued messages of the other space can still arrive.
+    state = {"t": -1.0, "q": Q0.copy(), "joint_err": 0.0, "task_err": 0.0, "missed": 0}
 
     def on_state(m):
         state["t"] = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
@@ -142,11 +144,12 @@ def run(sim_seconds: float, realtime: bool, seed: int = 1, log_dir: Path | None 
 
     def on_error(m):
         if m.position:
-            state["err"] = max(state["err"], float(np.abs(np.array(m.position)).max()))
+            state["joint_err"] = max(state["joint_err"],
+                                     float(np.abs(np.array(m.position)).max()))
 
     def on_task_error(m):
         if m.position:
-            state["err"] = float(np.linalg.norm(np.array(m.position[:3])))
+            state["task_err"] = float(np.linalg.norm(np.array(m.position[:3])))
 
     def on_diag(m):
         for st in m.status:
@@ -211,14 +214,16 @@ def run(sim_seconds: float, realtime: bool, seed: int = 1, log_dir: Path | None 
                 if any(p.poll() is not None for p in procs):
                     result.alive = False
                     break
+                law = LAWS[law_i]
+                err = state["task_err"] if law in TASK_LAWS else state["joint_err"]
                 result.windows.append(Window(elapsed, (rss_kib(procs[0].pid),
                                                        rss_kib(procs[1].pid)),
-                                             LAWS[law_i], state["err"], state["missed"]))
+                                             law, err, state["missed"]))
                 if not quiet and round(next_window) % 30 == 0:
                     w = result.windows[-1]
                     print(f"t={elapsed:6.1f} s  rss sim {w.rss[0]} KiB ctl {w.rss[1]} KiB  "
                           f"{w.law} max err {w.max_error:.3g}  missed {w.missed}", flush=True)
-                state["err"] = 0.0
+                state["joint_err"] = 0.0
                 next_window += 1.0
             if elapsed >= next_traj:  # after the window closed: its end is settled
                 send(LAWS[law_i])
@@ -253,6 +258,9 @@ def main() -> int:
         print(f"  {law:24s} {what} {e:.4g} {'m' if law in TASK_LAWS else 'rad'}")
     bad = r.failures(args.realtime)
     print("  OK" if not bad else "  FAILED: " + "; ".join(bad))
+    for w in r.windows:
+        if w.max_error > (1e-3 if w.law in TASK_LAWS else 0.05):
+            print(f"    window ending t = {w.t:.1f} s: {w.law} error {w.max_error:.3g}")
     return 1 if bad else 0
 
 

@@ -6,6 +6,7 @@ tracking error bounded for every law."""
 from __future__ import annotations
 
 import importlib.util
+import sys
 from pathlib import Path
 
 import pytest
@@ -15,6 +16,7 @@ pytestmark = pytest.mark.timeout(240)
 _spec = importlib.util.spec_from_file_location(
     "soak", Path(__file__).resolve().parent.parent / "bench" / "soak.py")
 soak = importlib.util.module_from_spec(_spec)
+sys.modules["soak"] = soak  # dataclasses look their module up while the class is made
 _spec.loader.exec_module(soak)
 
 

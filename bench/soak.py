@@ -29,6 +29,9 @@ Q0 = np.array([0.0, 0.5, 0.0, -1.0, 0.0, 0.8, 0.0])
 FRAME, BASE = "lbr_iiwa_link_7", "lbr_iiwa_link_0"
 PARAMS = Path(__file__).resolve().parent.parent / "config" / "iiwa.yaml"
 WARMUP = 5.0  # s of sim time before the memory baseline (imports, DDS, buffers filling)
+# "bounded": joint laws 0.2 rad over a window (typical 0.02), task laws 1 cm settled (typical
+# 0.1 mm); an unstable loop (e.g. realtime on an overloaded machine) shows rad-level errors.
+ERROR_LIMIT = {False: 0.2, True: 0.01}
 
 
 def rss_kib(pid: int) -> int:
@@ -93,7 +96,7 @@ class Result:
             if last > 2 * first + 5:  # per second; noise allowance on a shared 2-core box
                 bad.append(f"missed deadlines rose from {first:.1f}/s to {last:.1f}/s")
         for law, e in self.max_errors().items():
-            limit = 1e-3 if law in TASK_LAWS else 0.05
+            limit = ERROR_LIMIT[law in TASK_LAWS]
             if not np.isfinite(e) or e > limit:
                 bad.append(f"{law}: tracking error {e:.3g} > {limit}")
         return bad
@@ -259,7 +262,7 @@ def main() -> int:
     bad = r.failures(args.realtime)
     print("  OK" if not bad else "  FAILED: " + "; ".join(bad))
     for w in r.windows:
-        if w.max_error > (1e-3 if w.law in TASK_LAWS else 0.05):
+        if w.max_error > 0.25 * ERROR_LIMIT[w.law in TASK_LAWS]:
             print(f"    window ending t = {w.t:.1f} s: {w.law} error {w.max_error:.3g}")
     return 1 if bad else 0
 

@@ -124,8 +124,10 @@ def run(sim_seconds: float, realtime: bool, seed: int = 1, log_dir: Path | None 
            "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "PYTHONUNBUFFERED": "1"}
     mode = "realtime" if realtime else "lockstep"
     procs = []
+    # ~/reference and ~/error at 100 Hz (monitor_every): the soak watches, it must not load
+    # the 1 kHz loop it measures
     for mod, extra in (("sim_bridge.node", ["-p", f"mode:={mode}"]),
-                       ("motion_control.node", [])):
+                       ("motion_control.node", ["-p", "monitor_every:=10"])):
         out = (open(log_dir / f"{mod}.log", "w") if log_dir else subprocess.DEVNULL)  # noqa: SIM115
         procs.append(subprocess.Popen([sys.executable, "-m", mod, "--ros-args", "--params-file",
                                        str(PARAMS), *extra], env=env, stdout=out,
@@ -159,8 +161,11 @@ def run(sim_seconds: float, realtime: bool, seed: int = 1, log_dir: Path | None 
             if "sim_bridge" in st.name:
                 kv = {k.key: k.value for k in st.values}
                 state["missed"] = int(kv.get("missed_periods", state["missed"]))
+                if realtime:  # no 1 kHz /joint_states subscription in realtime
+                    state["t"] = float(kv.get("sim_time", state["t"]))
 
-    node.create_subscription(JointState, "/joint_states", on_state, 10)
+    if not realtime:  # lockstep: sim time is the clock of the run
+        node.create_subscription(JointState, "/joint_states", on_state, 10)
     node.create_subscription(JointState, "/motion_controller/error", on_error, 10)
     node.create_subscription(JointState, "/motion_controller/task_error", on_task_error, 10)
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)

@@ -574,6 +574,11 @@ def test_remapped_topics_carry_the_loop(tmp_path):
 @pytest.mark.system_args(sim_args=("-p", "mode:=realtime"))
 def test_killed_controller_means_zero_torque_and_a_new_one_takes_over_without_a_jump(system):
     system.wait_sim_time(0.5, timeout=30)
+    # the sim holds its brakes until a first command: wait until it applies the controller's
+    # (discovery can take longer than 0.5 s on a loaded machine)
+    system.probe.wait_for(lambda: any(system.states[-1].effort[:7]), 20,
+                          "the sim to apply the controller's commands")
+    system.wait_sim_time(system.sim_time() + 0.2, timeout=10)
     ctl = system.procs[1]
     ctl.stop(signal.SIGKILL)
     t_kill = system.sim_time()

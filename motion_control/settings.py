@@ -15,7 +15,7 @@ import numpy as np
 from motion_control.errors import MotionControlError
 from motion_control.gains import make_gains, per_joint
 from motion_control.laws import ControlLaw, law_class, make_law
-from motion_control.laws.task import TaskConfig, make_task_gains
+from motion_control.laws.task import TaskConfig, make_nullspace_gains, make_task_gains
 from motion_control.model import Mismatch, RobotModel
 from motion_control.orientation import make_orientation_error
 
@@ -160,11 +160,8 @@ def task_config(model: RobotModel, v: Mapping[str, Any], name: str) -> TaskConfi
         natural_frequency=omega if use_omega else None, damping_ratio=zeta,
         integral_limit=_numbers("task.integral_limit", v["task.integral_limit"]))
     n = model.n
-    nkp = per_joint("task.nullspace_kp", _numbers("task.nullspace_kp", v["task.nullspace_kp"]), n)
-    nkv = per_joint("task.nullspace_kv", _numbers("task.nullspace_kv", v["task.nullspace_kv"]), n)
-    if (nkp < 0).any() or (nkv < 0).any():
-        raise SettingsError(f"task.nullspace_kp and task.nullspace_kv must be >= 0, got "
-                            f"{nkp.tolist()} and {nkv.tolist()}")
+    nkp, nkv = make_nullspace_gains(_numbers("task.nullspace_kp", v["task.nullspace_kp"]),
+                                    _numbers("task.nullspace_kv", v["task.nullspace_kv"]), n)
     posture_value = _numbers("task.posture", v["task.posture"])
     posture = None
     if np.size(posture_value):

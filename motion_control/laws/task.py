@@ -67,6 +67,16 @@ def make_task_gains(kp=100.0, kv=20.0, ki=0.0, natural_frequency=None, damping_r
     return TaskGains(kp_v, kv_v, ki_v, lim)
 
 
+def make_nullspace_gains(kp, kv, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """K_p,n and K_v,n (n,) each (one value or one per joint), both >= 0 (0: no posture)."""
+    nkp = per_joint("task.nullspace_kp", kp, n)
+    nkv = per_joint("task.nullspace_kv", kv, n)
+    if (nkp < 0).any() or (nkv < 0).any():
+        raise GainError(f"task.nullspace_kp and task.nullspace_kv must be >= 0, got "
+                        f"{nkp.tolist()} and {nkv.tolist()}")
+    return nkp, nkv
+
+
 @dataclass(frozen=True)
 class TaskConfig:
     """What a task law needs besides the joint gains.
@@ -115,10 +125,7 @@ class TaskLaw(ControlLaw):
         g = task.gains
         self.tkp, self.tkv, self.tki = g.kp, g.kv, g.ki
         self.redundant = model.n > TASK_DIM
-        self.nkp = per_joint("task.nullspace_kp", task.nullspace_kp, model.n)
-        self.nkv = per_joint("task.nullspace_kv", task.nullspace_kv, model.n)
-        if (self.nkp < 0).any() or (self.nkv < 0).any():
-            raise GainError("task.nullspace_kp and task.nullspace_kv must be >= 0")
+        self.nkp, self.nkv = make_nullspace_gains(task.nullspace_kp, task.nullspace_kv, model.n)
         self.posture = (None if task.posture is None
                         else per_joint("task.posture", task.posture, model.n).copy())
         self._posture_given = task.posture is not None

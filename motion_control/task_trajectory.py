@@ -23,7 +23,13 @@ import pinocchio as pin
 
 from motion_control.errors import TrajectoryError
 from motion_control.task_space import so3_right_jacobian_dot
-from motion_control.trajectory import check_fields_and_times, cubic, knot_velocities, quintic
+from motion_control.trajectory import (
+    check_fields_and_times,
+    cubic,
+    future_knots,
+    knot_velocities,
+    quintic,
+)
 
 UNIT_TOLERANCE = 1e-3  # |‖q‖ − 1| accepted (and normalised) in an orientation quaternion
 
@@ -102,13 +108,7 @@ class TaskTrajectory:
         self.fields = validate_task_points(points)
         V0, A0 = (np.asarray(x, dtype=float) for x in start_state[1:])
         T0 = pin.SE3(start_state[0]).homogeneous
-        times = [start_time + float(p.time_from_start) for p in points]
-        first = max(now, start_time)
-        keep = [i for i, t in enumerate(times) if t > first]
-        if not keep:
-            raise TrajectoryError(f"every point is in the past (last at t={times[-1]:.6f}, "
-                                  f"now t={now:.6f})")
-        self.knots = np.array([first] + [times[i] for i in keep])
+        self.knots, keep = future_knots([p.time_from_start for p in points], start_time, now)
         P = np.array([T0[:3, 3]] + [np.asarray(points[i].position, float) for i in keep])
         R = [T0[:3, :3]] + [unit_quaternion_matrix(points[i].quaternion) for i in keep]
         zero6 = np.zeros(6)

@@ -126,6 +126,19 @@ def validate(joint_names: Sequence[str], points: Sequence[Point],
     return [list(known).index(j) for j in names], fields
 
 
+def future_knots(time_from_start: Sequence[float], start_time: float,
+                 now: float) -> tuple[np.ndarray, list[int]]:
+    """Knot times (K,) = [max(now, start), the points' times after it] and the indices of the
+    points kept; TrajectoryError when every point is in the past."""
+    times = [start_time + float(t) for t in time_from_start]
+    first = max(now, start_time)
+    keep = [i for i, t in enumerate(times) if t > first]
+    if not keep:
+        raise TrajectoryError(f"every point is in the past (last at t={times[-1]:.6f}, "
+                              f"now t={now:.6f})")
+    return np.array([first] + [times[i] for i in keep]), keep
+
+
 class JointTrajectory:
     """A piecewise-polynomial reference for a subset of joints (``indices`` into the model)."""
 
@@ -143,13 +156,7 @@ class JointTrajectory:
         self.joint_names = list(joint_names)
         n = len(self.indices)
         q0, v0, a0 = (np.asarray(x, dtype=float).reshape(n) for x in start_state)
-        times = [start_time + float(p.time_from_start) for p in points]
-        first = max(now, start_time)
-        keep = [i for i, t in enumerate(times) if t > first]
-        if not keep:
-            raise TrajectoryError(f"every point is in the past (last at t={times[-1]:.6f}, "
-                                  f"now t={now:.6f})")
-        self.knots = np.array([first] + [times[i] for i in keep])
+        self.knots, keep = future_knots([p.time_from_start for p in points], start_time, now)
         P = np.array([q0] + [points[i].positions for i in keep], dtype=float)
         if "v" in self.fields:
             V = np.array([v0] + [points[i].velocities for i in keep], dtype=float)

@@ -240,7 +240,7 @@ class ControllerNode(Node):
 
     def _hold(self, q: np.ndarray) -> None:
         """Both references hold the configuration q: joints at q, the task frame at T(q)."""
-        T = self.loop.law.pose(q) if self.loop.law.space == "task" else self._pose(q)
+        T = self._pose(q)
         if self.reference is None:
             self.reference = Reference(self.model.joint_names, q)
             self.task_reference = TaskReference(T)
@@ -249,6 +249,7 @@ class ControllerNode(Node):
             self.task_reference.hold_at(T)
 
     def _pose(self, q: np.ndarray) -> pin.SE3:
+        """T(q) of the task frame (the frame settings.task_config resolves, as the law's)."""
         frame = self._values["task_frame"] or self.model.default_task_frame
         return self.model.frame_placement(q, frame)
 

@@ -7,6 +7,7 @@ import math
 import numpy as np
 
 from motion_control.errors import StateError
+from motion_control.guard import DivergenceGuard
 from motion_control.laws.base import ControlLaw
 
 
@@ -15,7 +16,8 @@ class ControlLoop:
 
     A non-finite or wrongly-shaped state raises StateError and nothing is commanded; the law's
     state (integrator) is not advanced past that point by the caller. ``saturations`` counts
-    the steps in which at least one joint was clamped.
+    the steps in which at least one joint was clamped. ``guard`` (motion_control.guard) watches
+    every step; once ``guard.reason`` is set the caller stops commanding the law.
     """
 
     def __init__(self, law: ControlLaw, effort_limit: np.ndarray | None = None) -> None:
@@ -27,6 +29,7 @@ class ControlLoop:
         self.set_effort_limit(law.model.effort_limit if effort_limit is None else effort_limit)
         self.saturations = 0
         self.steps = 0
+        self.guard = DivergenceGuard(law.model.velocity_limit)
 
     def set_effort_limit(self, limit: np.ndarray) -> None:
         """τ_max (n,), all > 0; inf means unlimited."""
@@ -40,11 +43,16 @@ class ControlLoop:
         # |τ_i| ≤ min(τ_max) for all i cannot exceed any joint's limit: the clamp is skipped.
         self._free = float(np.min(limit))
 
+    def __repr__(self) -> str:
+        return (f"ControlLoop({self.law.name}, n={self.n}, steps={self.steps}, "
+                f"saturations={self.saturations}, {self.guard!r})")
+
     def set_law(self, law: ControlLaw) -> None:
         """Switch law; the new one starts with its integrators at zero (bumpless for ∫e)."""
         law.reset()
         self.law = law
         self._torque = law.torque
+        self.guard.reset()
 
     def step(self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray,
              a_d: np.ndarray, dt: float = 0.0) -> np.ndarray:
@@ -60,13 +68,29 @@ class ControlLoop:
             self._raise_non_finite(q, v, q_d, v_d, a_d)
         self.steps += 1
         free = self._free
+        guard = self.guard
+        guard.observe_velocity(v.tolist())
+        if guard.needs_start:
+            guard.start(self._error_norm(q, q_d))
         if max(values) <= free and min(values) >= -free:
+            if guard.observe_step(False, dt):
+                self._close_window(q, q_d)
             return tau.copy()
         out = np.maximum(tau, self.lower)
         np.minimum(out, self.upper, out=out)
-        if (out != tau).any():
-            self.saturations += 1
+        saturated = bool((out != tau).any())
+        self.saturations += saturated
+        if guard.observe_step(saturated, dt):
+            self._close_window(q, q_d)
         return out
+
+    def _error_norm(self, q: np.ndarray, q_d) -> float:
+        """‖e‖: the joint error, or the task law's pose error (set by its torque call)."""
+        e = self.law.error if self.law.space == "task" else q_d - q
+        return float(np.linalg.norm(e))
+
+    def _close_window(self, q: np.ndarray, q_d) -> None:
+        self.guard.close_window(self._error_norm(q, q_d))
 
     def _raise_non_finite(self, q, v, q_d, v_d, a_d) -> None:
         check_state(q, v)

@@ -17,10 +17,10 @@ from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
-from motion_control import settings
+from motion_control import ik, settings
 from motion_control.errors import MotionControlError, StateError
 from motion_control.loop import ControlLoop, check_state
 from motion_control.messages import (
@@ -38,8 +38,24 @@ from motion_control.task_trajectory import TaskReference
 from motion_control.trajectory import Reference
 
 THROTTLE = 1.0  # s between repeats of one log line about bad input
+#: the label of the watchdog's safe command (layout.dim[0].label): a realtime sim or a driver
+#: applies it like any command; a lockstep sim never steps on it and re-offers its state
+SAFE_LABEL = "safe_command"
+LOCKSTEP_DEAD = 2.0  # s: a lockstep sim silent this long is reported stale (WARN)
+PERIOD_SAMPLES = 50  # state periods measured before the stability check uses them
 MAX_DT = 0.1  # s; a longer gap between states does not feed the integrator
 TASK_AXES = ["x", "y", "z", "rx", "ry", "rz"]  # names of ~/task_error's six entries
+
+
+def _poses(points) -> list[pin.SE3]:
+    """The poses of task points that are well formed (finite, unit quaternion); the others are
+    left to TaskReference.start, which refuses them with the reason."""
+    out = []
+    for p in points:
+        x = np.array([*p.position, *p.quaternion], dtype=float)
+        if x.size == 7 and np.isfinite(x).all() and abs(np.linalg.norm(x[3:]) - 1) < 1e-6:
+            out.append(pin.XYZQUATToSE3(x))
+    return out
 
 
 def _check_stamp(t: float) -> None:
@@ -71,14 +87,24 @@ class ControllerNode(Node):
         except ParameterUninitializedException:
             joints = []
         robot = self.get_parameter("robot").value
-        if not joints and robot in BUILTIN_ROBOTS:
+        description = self.get_parameter("robot_description").value
+        urdf_path = self.get_parameter("urdf_path").value
+        # ``robot`` only names the model when no URDF is given: its joints never apply to one
+        from_robot = not description.strip() and not urdf_path
+        if not joints and from_robot and robot in BUILTIN_ROBOTS:
             joints = list(BUILTIN_ROBOTS[robot].joints)
-        self.model = RobotModel.load(self.get_parameter("robot_description").value,
-                                     self.get_parameter("urdf_path").value, robot, joints)
+        self.model = RobotModel.load(description, urdf_path, robot if from_robot else "", joints)
         self._values = {k: self.get_parameter(k).value for k in settings.DEFAULTS}
         built = settings.build(self.model, self._values)
         self.loop = ControlLoop(built.law, built.effort_limit)
+        self._built = built
         self._stale_command = built.stale_command
+        self._dts: deque[float] = deque(maxlen=PERIOD_SAMPLES)  # sim-time state periods
+        self._period_checked = False
+        self.tripped: str | None = None  # the guard's (or the check's) reason, until cleared
+        self._hold_kd: np.ndarray | None = None
+        self.lockstep = False  # set once the plant shows it waits for us (a re-offered state)
+        self._stale_logged = False
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         n = self.model.n
@@ -98,7 +124,8 @@ class ControllerNode(Node):
         self._monitor_count = 0
         self.stats = {"states": 0, "states_rejected": 0, "trajectories": 0,
                       "trajectories_rejected": 0, "targets": 0, "targets_rejected": 0,
-                      "commands": 0, "safe_commands": 0}
+                      "commands": 0, "safe_commands": 0, "guard_trips": 0, "pauses": 0,
+                      "reoffers": 0}
         self._compute_us: deque[float] = deque(maxlen=5000)  # callback start -> publish call
         self._publish_us: deque[float] = deque(maxlen=5000)  # the publish call itself
         self._period_us: deque[float] = deque(maxlen=5000)
@@ -121,14 +148,17 @@ class ControllerNode(Node):
         self.create_timer(0.02, self._watchdog, clock=steady)
         self.create_timer(1.0, self._publish_diagnostics, clock=steady)
         self._cmd = Float64MultiArray()
+        self._safe_cmd = Float64MultiArray()
+        self._safe_cmd.layout.dim = [MultiArrayDimension(label=SAFE_LABEL, size=n, stride=n)]
         self._ref_msg = JointState(name=self.joint_names)
         self._err_msg = JointState(name=self.joint_names)
         self._task_ref_msg = PoseStamped()
         self._task_ref_msg.header.frame_id = self.model.base_frame
         self._task_err_msg = JointState(name=TASK_AXES)
         self.get_logger().info(
-            f"{self.model.name}: {n} joints {self.joint_names}, law {built.law.name}, "
-            f"effort limits {np.round(built.effort_limit, 3).tolist()}")
+            f"{self.model.name}: {n} joints {self.joint_names}, effort limits "
+            f"{np.round(built.effort_limit, 3).tolist()}; {built.describe()} (gains derived "
+            f"again at the first state)")
 
     # ------------------------------------------------------------------ parameters
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
@@ -149,8 +179,9 @@ class ControllerNode(Node):
             if monitor:
                 self._monitor_every = monitor[-1]
             return SetParametersResult(successful=True)
+        q = self._q_last if self.reference is not None else None
         try:
-            built = settings.build(self.model, {**self._values, **changes})
+            built = settings.build(self.model, {**self._values, **changes}, q, self._period())
         except MotionControlError as exc:
             self.get_logger().warn(f"refused {changes}: {exc}")
             return SetParametersResult(successful=False, reason=str(exc))
@@ -165,9 +196,62 @@ class ControllerNode(Node):
             built.law.hold_posture(self._q_last)
         self.loop.set_law(built.law)  # bumpless: the reference goes on, integrators restart
         self.loop.set_effort_limit(built.effort_limit)
+        self._built = built
         self._stale_command = built.stale_command
-        self.get_logger().info(f"applied {changes}; law {old.name} -> {built.law.name}")
+        if self.tripped is not None and self.reference is not None:
+            self._clear_trip("a parameter change")
+        self.get_logger().info(f"applied {changes}; law {old.name} -> {built.describe()}")
         return SetParametersResult(successful=True)
+
+    # ------------------------------------------------------------------ safety
+    def _period(self) -> float | None:
+        """The measured state period (median of the last sim-time periods), or None."""
+        return float(np.median(self._dts)) if len(self._dts) >= 10 else None
+
+    def _rebuild_at(self, q: np.ndarray, why: str) -> None:
+        """Derive the gains again at q and the measured period, and check them; a failure
+        trips the controller into its safe hold with the reason (nothing else can refuse it)."""
+        try:
+            built = settings.build(self.model, self._values, q, self._period())
+        except MotionControlError as exc:
+            self._trip(f"the gains in force fail the check {why}: {exc}")
+            return
+        built.law.hold_posture(q)
+        self.loop.set_law(built.law)
+        self.loop.set_effort_limit(built.effort_limit)
+        self._built = built
+        self.get_logger().info(f"{why}: {built.describe()}")
+
+    def _trip(self, reason: str) -> None:
+        """Stop commanding the law: the safe hold until a new trajectory, target or parameter."""
+        if self.tripped is None:
+            self.tripped = reason
+            self.stats["guard_trips"] += 1
+            d = settings.derive_joint_gains("pd", self.model.mass_matrix(self._q_last),
+                                            np.full(self.model.n, settings.DEFAULTS[
+                                                "natural_frequency"]), np.ones(self.model.n))
+            self._hold_kd = d["kv"]
+            self.get_logger().error(f"safe hold ({self._stale_command} torque with joint "
+                                    f"damping): {reason}; send a trajectory or target, or set "
+                                    f"a parameter, to resume")
+
+    def _clear_trip(self, why: str, hold: bool = True) -> None:
+        """Leave the safe hold: the reference from the measured configuration (``hold``; a new
+        trajectory already starts there), integrators at zero, the guard re-armed."""
+        self.get_logger().info(f"{why} ends the safe hold: the law resumes from the measured "
+                               f"configuration")
+        self.tripped = None
+        if hold:
+            self._hold(self._q_last)
+        self.loop.law.reset()
+        self.loop.guard.reset()
+
+    def _hold_command(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """The safe hold while states flow, model order: g(q) (stale_command gravity) or 0,
+        minus a stable joint damping K_d q̇ (the derived PD K_v), clamped."""
+        tau = self.model.gravity(q) if self._stale_command == "gravity" else np.zeros(self.model.n)
+        tau -= self._hold_kd * v
+        return np.clip(tau, self.loop.lower, self.loop.upper)
 
     # ------------------------------------------------------------------ state -> command
     def _state_vectors(self, msg: JointState) -> tuple[np.ndarray, np.ndarray]:
@@ -196,10 +280,23 @@ class ControllerNode(Node):
             t = stamp_to_sec(msg.header.stamp)
             # On the normal path loop.step refuses a non-finite state; off it, check first,
             # so the log names the NaN and a reset never holds one.
-            if self.reference is None or self.stale:
+            if self._t_prev is not None and t == self._t_prev:
+                # the same state again: a lockstep sim re-offering the state it waits on (it
+                # saw our safe command, or our answer is late); answered already, so only noted
+                self._note_reoffer()
+                return
+            if self.reference is None:
                 check_state(q, v)
                 _check_stamp(t)
-                self._begin(q, "first state" if self.reference is None else "states are back")
+                self._begin(q, "first state")
+                self._rebuild_at(q, "gains at the first state")
+            elif self.stale:
+                check_state(q, v)
+                _check_stamp(t)
+                if self._paused(t):
+                    self._resume(t)
+                else:
+                    self._begin(q, "states are back")
             elif self._t_prev is not None and t < self._t_prev:
                 check_state(q, v)
                 raise StateError(f"state stamped {t:.6f} s is older than the last one "
@@ -211,11 +308,23 @@ class ControllerNode(Node):
                 q_d, v_d, a_d = self.task_reference.sample(t)
             else:
                 q_d, v_d, a_d = self.reference.sample(t)
-            tau = self.loop.step(q, v, q_d, v_d, a_d, dt)
+            if self.tripped is None:
+                tau = self.loop.step(q, v, q_d, v_d, a_d, dt)
+                if self.loop.guard.reason is not None:
+                    self._trip(f"divergence guard: {self.loop.guard.reason}")
+            if self.tripped is not None:
+                check_state(q, v)
+                tau = self._hold_command(q, v)
         except StateError as exc:
             self.stats["states_rejected"] += 1
             self._bad_input.warn(f"state rejected, no command: {exc}")
             return
+        if dt > 0:
+            self._dts.append(dt)
+            if not self._period_checked and len(self._dts) == PERIOD_SAMPLES:
+                self._period_checked = True
+                if self._period() > self._built.period * 1.01:
+                    self._rebuild_at(q, f"the measured period {self._period() * 1e3:.3g} ms")
         self._cmd.data = tau[self._out].tolist()
         t_pub = time.perf_counter()
         self._cmd_pub.publish(self._cmd)
@@ -237,6 +346,31 @@ class ControllerNode(Node):
                 self._publish_task(msg.header.stamp, q_d)
             else:
                 self._publish_reference(msg.header.stamp, q, v, q_d, v_d, tau)
+
+    def _paused(self, t: float) -> bool:
+        """After stale states: did the plant wait for us? Its time goes on from where it was by
+        at most one period (a lockstep sim steps only on an answer), so the arm did not move."""
+        period = self._period() or float(self._values["loop_period"])
+        return self._t_prev is not None and 0.0 <= t - self._t_prev <= 1.5 * period
+
+    def _resume(self, t: float) -> None:
+        """A pause in which the plant did not move: go on as if nothing happened (reference,
+        trajectory and integrators as they were)."""
+        self.stale = False
+        self.stats["pauses"] += 1
+        self.get_logger().info(f"states are back at t = {t:.3f} s, the plant waited for us "
+                               f"(lockstep pause): the run goes on")
+
+    def _note_reoffer(self) -> None:
+        """A re-offered state: the plant is a lockstep sim waiting for its answer."""
+        self.stats["reoffers"] += 1
+        if not self.lockstep:
+            self.lockstep = True
+            self.get_logger().info("the sim re-offered a state: lockstep plant, pauses are not "
+                                   "faults")
+        if self.stale:
+            self.stale = False
+            self.stats["pauses"] += 1
 
     def _hold(self, q: np.ndarray) -> None:
         """Both references hold the configuration q: joints at q, the task frame at T(q)."""
@@ -294,12 +428,16 @@ class ControllerNode(Node):
         now = self._t_last
         stamp = stamp_to_sec(msg.header.stamp)
         start = now if stamp == 0.0 else stamp
+        if self.tripped is not None:  # after a safe hold, a new motion starts where the arm is
+            self.reference.hold_at(self._q_last)
         try:
             traj = self.reference.start(msg.joint_names, trajectory_points(msg), start, now)
         except MotionControlError as exc:
             self._reject_trajectory(str(exc))
             return
         self.stats["trajectories"] += 1
+        if self.tripped is not None:
+            self._clear_trip("a new trajectory", hold=False)
         self.get_logger().info(
             f"trajectory accepted: {len(msg.points)} points for {len(traj.indices)} joints, "
             f"{traj.fields} segments, until t = {traj.end_time:.3f} s")
@@ -325,11 +463,16 @@ class ControllerNode(Node):
         try:
             check_frame_id(msg.header.frame_id, self.model.base_frame)
             points = task_points(msg, self.loop.law.task.frame)
+            self._check_reachable(_poses(points))
+            if self.tripped is not None:
+                self.task_reference.hold_at(self._pose(self._q_last))
             traj = self.task_reference.start(points, start, now)
         except MotionControlError as exc:
             self._reject_trajectory(str(exc))
             return
         self.stats["trajectories"] += 1
+        if self.tripped is not None:
+            self._clear_trip("a new task trajectory", hold=False)
         self.get_logger().info(f"task trajectory accepted: {len(msg.points)} poses "
                                f"({traj.fields}) until t = {traj.end_time:.3f} s")
 
@@ -339,16 +482,43 @@ class ControllerNode(Node):
             try:
                 check_frame_id(msg.header.frame_id, self.model.base_frame)
                 T = pose_to_se3(msg.pose, "target pose")
+                self._check_reachable([T])
             except MotionControlError as exc:
                 why = str(exc)
         if why:
             self.stats["targets_rejected"] += 1
             self._bad_input.warn(f"target pose rejected, current motion continues: {why}")
             return
+        if self.tripped is not None:
+            self._clear_trip("a new target")
         self.task_reference.hold_at(T)
         self.stats["targets"] += 1
         self.get_logger().info(f"target pose accepted: p = "
                                f"{np.round(T.translation, 4).tolist()}")
+
+    def _check_reachable(self, poses) -> None:
+        """MotionControlError unless every pose (pin.SE3) is within the arm's reach and has an
+        inverse-kinematics solution inside the joint limits (warm-started pose to pose)."""
+        law = self.loop.law
+        fid = law.fid
+        if not hasattr(self, "_reach"):
+            self._reach = ik.reach(self.model.model, fid)
+        center, radius = self._reach
+        q = self._q_last
+        for i, T in enumerate(poses):
+            where = "target" if len(poses) == 1 else f"pose {i}"
+            d = float(np.linalg.norm(T.translation - center))
+            if d > radius:
+                raise MotionControlError(
+                    f"{where} is outside the workspace: {d:.3f} m from the first joint, the "
+                    f"arm reaches at most {radius:.3f} m")
+            res = ik.solve(self.model.model, fid, T, q, self.model.lower, self.model.upper)
+            if not res.success:
+                raise MotionControlError(
+                    f"{where} cannot be reached inside the joint limits: the closest "
+                    f"configuration found misses it by {res.position_error:.3g} m and "
+                    f"{res.rotation_error:.3g} rad")
+            q = res.q
 
     def _reject_trajectory(self, why: str) -> None:
         self.stats["trajectories_rejected"] += 1
@@ -366,10 +536,13 @@ class ControllerNode(Node):
             return
         if not self.stale:
             self.stale = True
+            self._stale_logged = False
+        if not self._stale_logged and (not self.lockstep or age > LOCKSTEP_DEAD):
+            self._stale_logged = True
             self.get_logger().warn(f"/joint_states stale for {age:.3f} s > state_timeout: "
                                    f"commanding {self._stale_command} torque")
-        self._cmd.data = self.safe_command().tolist()
-        self._cmd_pub.publish(self._cmd)
+        self._safe_cmd.data = self.safe_command().tolist()
+        self._cmd_pub.publish(self._safe_cmd)
         self.stats["safe_commands"] += 1
 
     def safe_command(self) -> np.ndarray:
@@ -384,8 +557,13 @@ class ControllerNode(Node):
         st = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: control loop",
                               hardware_id=self.model.name)
         waiting = self._last_valid_wall is None
-        st.level = DiagnosticStatus.WARN if (self.stale or waiting) else DiagnosticStatus.OK
-        st.message = ("waiting for /joint_states" if waiting else
+        paused = self.stale and self.lockstep and not self._stale_logged
+        st.level = (DiagnosticStatus.ERROR if self.tripped else
+                    DiagnosticStatus.OK if paused else
+                    DiagnosticStatus.WARN if (self.stale or waiting) else DiagnosticStatus.OK)
+        st.message = (f"safe hold: {self.tripped}" if self.tripped else
+                      "waiting for /joint_states" if waiting else
+                      "lockstep sim paused" if paused else
                       "stale /joint_states: safe command" if self.stale else "running")
 
         def pct(values, p):
@@ -394,6 +572,9 @@ class ControllerNode(Node):
         c, pr, pu = list(self._compute_us), list(self._period_us), list(self._publish_us)
         kv = {
             "law": self.loop.law.name,
+            "gains": self._built.describe(),
+            "guard": "tripped" if self.tripped else "armed",
+            "plant": "lockstep" if self.lockstep else "unknown",
             "watchdog": "stale" if self.stale else "ok",
             "saturations": str(self.loop.saturations),
             "compute_us_median": pct(c, 50), "compute_us_p99": pct(c, 99),
@@ -404,7 +585,7 @@ class ControllerNode(Node):
             **{k: str(v) for k, v in self.stats.items()},
         }
         law = self.loop.law
-        if law.space == "task" and not waiting:
+        if law.space == "task" and not waiting and not self.tripped:
             sigma = np.linalg.svd(law.jacobian, compute_uv=False)
             kv.update({"task_frame": law.task.frame,
                        "manipulability": f"{law.manipulability:.4g}",

@@ -15,18 +15,25 @@ import numpy as np
 from motion_control.errors import MotionControlError
 from motion_control.gains import make_gains, per_joint
 from motion_control.laws import ControlLaw, law_class, make_law
-from motion_control.laws.task import TaskConfig, make_nullspace_gains, make_task_gains
+from motion_control.laws.task import (
+    TASK_DIM,
+    TaskConfig,
+    make_nullspace_gains,
+    make_task_gains,
+)
 from motion_control.model import Mismatch, RobotModel
 from motion_control.orientation import make_orientation_error
+from motion_control.stability import check_loop, law_loops, task_inertia_diagonal
 
-#: Defaults of the law parameters. Acceleration-level gains (ω = 10 rad/s, critically damped)
-#: are safe on any arm; model-free laws need per-robot kp/kv (config/<robot>.yaml gives them).
+#: Defaults of the law parameters. A gain left at 0 is derived from one bandwidth (ω, ζ) and the
+#: model at the configuration the law starts from (see ``derive_joint_gains``); every gain set is
+#: then checked by the sampled-loop stability check (motion_control.stability).
 DEFAULTS: dict[str, Any] = {
     "controller": "inverse_dynamics",
-    "kp": 100.0,
-    "kv": 20.0,
+    "kp": 0.0,  # 0: derived
+    "kv": 0.0,
     "ki": 0.0,
-    "natural_frequency": 10.0,
+    "natural_frequency": 20.0,
     "damping_ratio": 1.0,
     "integral_limit": 1.0,
     "effort_limit": 0.0,  # 0: the URDF limits
@@ -40,8 +47,8 @@ DEFAULTS: dict[str, Any] = {
     "orientation_error": "axis_angle",
     "task.euler_method": 1,
     "task.error_frame": "base",
-    "task.kp": 100.0,
-    "task.kv": 20.0,
+    "task.kp": 0.0,  # 0: derived (task_pd_gravity: from the task-space inertia)
+    "task.kv": 0.0,
     "task.ki": 0.0,
     "task.natural_frequency": 10.0,
     "task.damping_ratio": 1.0,
@@ -51,7 +58,20 @@ DEFAULTS: dict[str, Any] = {
     "task.posture": [],  # []: the configuration the task law starts from
     "task.damping": 0.05,
     "task.manipulability_threshold": 0.01,
+    # the sampled-loop check: gains times this must still be stable (0: no check)
+    "stability_margin": 2.0,
+    "loop_period": 0.001,  # s, assumed until states flow; then the measured period if larger
 }
+
+#: K_i = INTEGRAL_RATIO ω³ (× M̄ for pid): with K_p = ω², K_v = 2ω the polynomial
+#: s³ + 2ω s² + ω² s + (4/27) ω³ has a double real root at −ω/3 (and −4ω/3): the largest K_i
+#: that keeps every pole real, well inside Routh–Hurwitz's K_i < K_p K_v = 2ω³.
+INTEGRAL_RATIO = 4.0 / 27.0
+#: pid (model-free) takes a slower integral, K_i = (1/27) ω³ M̄: its coupled modes move more
+#: inertia than M̄ (a ratio r = M̄/M_mode < 1 slows them to ω√r), and with (4/27) the panda's
+#: slowest mode wound up and diverged in pybullet away from the configuration of the check;
+#: (1/27) settled every arm (test_safety).
+PID_INTEGRAL_RATIO = 1.0 / 27.0
 
 #: The inverse-dynamics family takes ω, ζ when natural_frequency > 0; the others use kp, kv.
 USES_NATURAL_FREQUENCY = {"inverse_dynamics", "approximate_inverse_dynamics",
@@ -65,11 +85,39 @@ class SettingsError(MotionControlError):
 
 @dataclass
 class Built:
-    """What a validated configuration yields: the law and the effort limit vector."""
+    """What a validated configuration yields: the law, the effort limit vector, the safe
+    command, and the facts behind the gains (derived ones, the configuration and period of the
+    check) for the log and /diagnostics."""
 
     law: ControlLaw
     effort_limit: np.ndarray
     stale_command: str
+    derived: set[str]
+    q: np.ndarray
+    period: float
+
+    def describe(self) -> str:
+        """One line: the law and the gains in force, and where derived ones came from."""
+        law = self.law
+        parts = [f"{law.name}:"]
+        if law.space == "task":
+            g = law.task.gains
+            parts += [f"task.kp {_fmt(g.kp)}", f"task.kv {_fmt(g.kv)}"]
+            if np.any(g.ki):
+                parts.append(f"task.ki {_fmt(g.ki)}")
+        else:
+            parts += [f"kp {_fmt(law.kp)}", f"kv {_fmt(law.kv)}"]
+            if law.integrates:
+                parts.append(f"ki {_fmt(law.ki)}")
+        if self.derived:
+            parts.append(f"(derived: {', '.join(sorted(self.derived))})")
+        parts.append(f"checked at {self.period * 1e3:g} ms")
+        return " ".join(parts)
+
+
+def _fmt(x: np.ndarray) -> str:
+    x = np.asarray(x)
+    return f"{x[0]:.4g}" if np.all(x == x[0]) else "[" + ", ".join(f"{v:.4g}" for v in x) + "]"
 
 
 def _number(name: str, value: Any) -> float:
@@ -88,28 +136,85 @@ def _numbers(name: str, value: Any) -> Any:
     return value
 
 
-def build(model: RobotModel, values: Mapping[str, Any]) -> Built:
-    """Validate ``values`` (DEFAULTS overridden) as a whole and build the law they describe."""
+def reference_configuration(model: RobotModel) -> np.ndarray:
+    """The configuration gains are derived at before any state is known: 0 clipped into the
+    joint limits (n,)."""
+    return np.clip(np.zeros(model.n), model.lower, model.upper)
+
+
+def derive_joint_gains(name: str, M: np.ndarray, omega: np.ndarray, zeta: np.ndarray
+                       ) -> dict[str, np.ndarray]:
+    """Default joint gains from one bandwidth (each (n,)).
+
+    Inverse-dynamics family (acceleration gains): K_p = ω², K_v = 2ζω, K_i = (4/27) ω³.
+    The others (torque gains): the same scaled by M̄_i = 1/(M(q)⁻¹)_ii, the inertia joint i
+    moves when the other joints are free: K_p = ω² M̄, K_v = 2ζω M̄, K_i = (1/27) ω³ M̄. Every
+    joint gets the bandwidth ω whatever its inertia (a wrist of 1e-3 kg m² as a shoulder of
+    3 kg m²), and since M̄^½ M⁻¹ M̄^½ has a unit diagonal, no coupled mode is faster than n ω
+    (with diag M instead, two nearly coaxial joints — the panda's 1 and 3 — make one).
+    """
+    scale = (np.ones(M.shape[0]) if name in USES_NATURAL_FREQUENCY else
+             1.0 / np.diag(np.linalg.inv(M)))
+    ratio = INTEGRAL_RATIO if name in USES_NATURAL_FREQUENCY else PID_INTEGRAL_RATIO
+    return {"kp": omega**2 * scale, "kv": 2.0 * zeta * omega * scale,
+            "ki": ratio * omega**3 * scale}
+
+
+def _given_or_derived(name: str, value: Any, derived: np.ndarray, n: int,
+                      used: set[str]) -> np.ndarray:
+    """The gain ``name`` (n,): each entry given, or derived where it is 0."""
+    given = per_joint(name, _numbers(name, value), n)
+    if np.any(given == 0):
+        used.add(name)
+    return np.where(given == 0, derived, given)
+
+
+def build(model: RobotModel, values: Mapping[str, Any], q: np.ndarray | None = None,
+          period: float | None = None) -> Built:
+    """Validate ``values`` (DEFAULTS overridden) as a whole and build the law they describe.
+
+    Gains left at 0 are derived at the configuration q (n,) (default: reference_configuration);
+    the law's sampled closed loop, linearised at q, is then checked at ``period`` s (default:
+    loop_period) with ``stability_margin``. Raises a MotionControlError naming what to change.
+    """
     v = {**DEFAULTS, **values}
     name = v["controller"]
     if not isinstance(name, str):
         raise SettingsError(f"controller must be a string, got {name!r}")
     law_class(name)  # UnknownLawError with the list of names
     n = model.n
-    omega = _numbers("natural_frequency", v["natural_frequency"])
-    # checked whatever the law, so a later switch to the inverse-dynamics family cannot fail
-    make_gains(n, natural_frequency=omega, damping_ratio=_numbers("damping_ratio",
-                                                                  v["damping_ratio"]))
-    use_omega = name in USES_NATURAL_FREQUENCY and np.any(np.asarray(omega, dtype=float) != 0)
-    gains = make_gains(
-        n,
-        kp=_numbers("kp", v["kp"]),
-        kv=_numbers("kv", v["kv"]),
-        ki=_numbers("ki", v["ki"]),
-        natural_frequency=omega if use_omega else None,
-        damping_ratio=_numbers("damping_ratio", v["damping_ratio"]),
-        integral_limit=_numbers("integral_limit", v["integral_limit"]),
-    )
+    q = reference_configuration(model) if q is None else np.asarray(q, dtype=float)
+    margin = _number("stability_margin", v["stability_margin"])
+    if margin != 0 and margin < 1:
+        raise SettingsError(f"stability_margin must be >= 1 (0: no check), got {margin:g}")
+    nominal = _number("loop_period", v["loop_period"])
+    if nominal <= 0:
+        raise SettingsError(f"loop_period must be positive (s), got {nominal:g}")
+    period = nominal if period is None else max(nominal, period)
+    omega_v = _numbers("natural_frequency", v["natural_frequency"])
+    zeta_v = _numbers("damping_ratio", v["damping_ratio"])
+    # checked whatever the law, so a later switch cannot fail on them
+    make_gains(n, natural_frequency=omega_v, damping_ratio=zeta_v)
+    omega = per_joint("natural_frequency", omega_v, n)
+    zeta = per_joint("damping_ratio", zeta_v, n)
+    derived: set[str] = set()
+    if np.all(omega > 0):
+        d = derive_joint_gains(name, model.mass_matrix(q), omega, zeta)
+    elif np.any(omega != 0):
+        raise SettingsError("natural_frequency must be positive on every joint (or 0 on all: "
+                            "then kp, kv and ki must be given)")
+    else:
+        d = {k: np.zeros(n) for k in ("kp", "kv", "ki")}
+    use_omega = name in USES_NATURAL_FREQUENCY and np.all(omega > 0)
+    gains = {k: (d[k] if use_omega and k != "ki" else
+                 _given_or_derived(k, v[k], d[k], n, derived)) for k in ("kp", "kv", "ki")}
+    if use_omega:
+        derived |= {"kp", "kv"}
+    if name not in ("pid", "pid_inverse_dynamics"):
+        derived.discard("ki")
+    gains = make_gains(n, kp=gains["kp"], kv=gains["kv"], ki=gains["ki"],
+                       damping_ratio=zeta_v,
+                       integral_limit=_numbers("integral_limit", v["integral_limit"]))
     limit_value = _numbers("effort_limit", v["effort_limit"])
     if np.size(limit_value) == 1 and float(np.ravel(limit_value)[0]) == 0:
         limit = model.effort_limit.copy()
@@ -131,13 +236,25 @@ def build(model: RobotModel, values: Mapping[str, Any]) -> Built:
     if v["stale_command"] not in ("zero", "gravity"):
         raise SettingsError(f"stale_command must be 'zero' or 'gravity', got "
                             f"{v['stale_command']!r}")
-    task = task_config(model, v, name)
+    task = task_config(model, v, name, q, derived)
     law = make_law(name, model, gains, mismatch=mismatch, task=task)
-    return Built(law, limit, v["stale_command"])
+    if margin:
+        for loop in law_loops(law, q, derived):
+            check_loop(loop, period, margin, name)
+    return Built(law, limit, v["stale_command"], derived, q.copy(), period)
 
 
-def task_config(model: RobotModel, v: Mapping[str, Any], name: str) -> TaskConfig:
-    """The task-space settings, validated whatever the law (a later switch cannot fail)."""
+def task_config(model: RobotModel, v: Mapping[str, Any], name: str,
+                q: np.ndarray | None = None, derived: set[str] | None = None) -> TaskConfig:
+    """The task-space settings, validated whatever the law (a later switch cannot fail).
+
+    task.kp, task.kv entries left at 0 are derived: for the task inverse-dynamics laws
+    K_p = ω², K_v = 2ζω; for task_pd_gravity K_p = ω² Λ̄, K_v = 2ζω Λ̄ with
+    Λ̄_i = 1/(J_a M⁻¹ J_aᵀ)_ii at q, the inertia task axis i moves when the others are free
+    (kg, kg m²; finite at singularities).
+    """
+    q = reference_configuration(model) if q is None else q
+    derived = set() if derived is None else derived
     frame = v["task_frame"]
     if not isinstance(frame, str):
         raise SettingsError(f"task_frame must be a string, got {frame!r}")
@@ -150,14 +267,24 @@ def task_config(model: RobotModel, v: Mapping[str, Any], name: str) -> TaskConfi
     if isinstance(method, bool) or not isinstance(method, int):
         raise SettingsError(f"task.euler_method must be 1 or 2, got {method!r}")
     orientation = make_orientation_error(v["orientation_error"], method, v["task.error_frame"])
-    omega = _numbers("task.natural_frequency", v["task.natural_frequency"])
-    zeta = _numbers("task.damping_ratio", v["task.damping_ratio"])
-    make_task_gains(natural_frequency=omega, damping_ratio=zeta)
-    use_omega = name in USES_NATURAL_FREQUENCY and np.any(np.asarray(omega, dtype=float) != 0)
+    omega_v = _numbers("task.natural_frequency", v["task.natural_frequency"])
+    zeta_v = _numbers("task.damping_ratio", v["task.damping_ratio"])
+    make_task_gains(natural_frequency=omega_v, damping_ratio=zeta_v)
+    omega = per_joint("task.natural_frequency", omega_v, TASK_DIM)
+    zeta = per_joint("task.damping_ratio", zeta_v, TASK_DIM)
+    use_omega = name in USES_NATURAL_FREQUENCY and np.all(omega > 0)
+    if use_omega:
+        dkp, dkv = omega**2, 2.0 * zeta * omega
+    else:
+        lam = task_inertia_diagonal(model, frame, orientation, q)
+        dkp, dkv = omega**2 * lam, 2.0 * zeta * omega * lam
+    tkp = _given_or_derived("task.kp", v["task.kp"], dkp, TASK_DIM, derived)
+    tkv = _given_or_derived("task.kv", v["task.kv"], dkv, TASK_DIM, derived)
+    if use_omega:
+        tkp, tkv = dkp, dkv
+        derived |= {"task.kp", "task.kv"}
     gains = make_task_gains(
-        kp=_numbers("task.kp", v["task.kp"]), kv=_numbers("task.kv", v["task.kv"]),
-        ki=_numbers("task.ki", v["task.ki"]),
-        natural_frequency=omega if use_omega else None, damping_ratio=zeta,
+        kp=tkp, kv=tkv, ki=_numbers("task.ki", v["task.ki"]), damping_ratio=zeta_v,
         integral_limit=_numbers("task.integral_limit", v["task.integral_limit"]))
     n = model.n
     nkp, nkv = make_nullspace_gains(_numbers("task.nullspace_kp", v["task.nullspace_kp"]),

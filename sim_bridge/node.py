@@ -9,9 +9,11 @@ first command arrives the joints are held (brakes), as on a real arm.
 
 from __future__ import annotations
 
+import tempfile
 import threading
 import time
 from collections import deque
+from pathlib import Path
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -26,9 +28,10 @@ from std_msgs.msg import Float64MultiArray
 
 from motion_control.robots import BUILTIN_ROBOTS, builtin_urdf_path, resolve_urdf_path
 from motion_control.ros_run import Throttle
-from sim_bridge.world import CommandError, World, WorldConfig
+from sim_bridge.world import CommandError, World, WorldConfig, loadable_urdf
 
 THROTTLE = 1.0
+SAFE_LABEL = "safe_command"  # motion_controller's watchdog command (layout.dim[0].label)
 
 
 def _effort_limit(value):
@@ -52,7 +55,8 @@ class SimNode(Node):
         dyn = ParameterDescriptor(read_only=True, dynamic_typing=True)
         p = {}
         for name, default, desc in [
-            ("robot", "iiwa", ro), ("urdf_path", "", ro), ("mode", "lockstep", ro),
+            ("robot_description", "", ro), ("robot", "iiwa", ro), ("urdf_path", "", ro),
+            ("mode", "lockstep", ro),
             ("time_step", 0.001, ro), ("command_timeout", 0.1, ro),
             ("lockstep_timeout", 0.5, ro), ("publish_clock", True, ro),
             ("wait_for_subscribers", 0, ro),
@@ -68,7 +72,23 @@ class SimNode(Node):
         except ParameterUninitializedException:
             joints = []
         robot = p["robot"]
-        if p["urdf_path"]:
+        self._tmp: tempfile.TemporaryDirectory | None = None
+        if p["robot_description"].strip():  # the ROS convention, as the controller reads it
+            self._tmp = tempfile.TemporaryDirectory(prefix="sim_bridge_")
+            urdf = str(Path(self._tmp.name) / "robot_description.urdf")
+            try:
+                text, missing = loadable_urdf(p["robot_description"])
+            except Exception as exc:  # noqa: BLE001 - xml.etree's ParseError and friends
+                self._tmp.cleanup()
+                raise ValueError(f"robot_description is not a URDF: {exc}") from None
+            if missing:
+                self.get_logger().info(
+                    f"robot_description: {len(missing)} mesh file(s) not found here (e.g. "
+                    f"{missing[0]}); simulated without that geometry, the dynamics come from "
+                    f"the URDF's inertias")
+            Path(urdf).write_text(text)
+            robot = "robot_description"
+        elif p["urdf_path"]:
             urdf = str(resolve_urdf_path(p["urdf_path"]))
         elif robot in BUILTIN_ROBOTS:
             urdf = str(builtin_urdf_path(robot))
@@ -83,7 +103,16 @@ class SimNode(Node):
                 raise ValueError(f"{key} must be a positive float, got {p[key]!r}")
         q0 = p["initial_positions"]
         limit = p["effort_limit"]
-        self.world = World(WorldConfig(
+        try:
+            self.world = self._world(p, urdf, joints, q0, limit)
+        except Exception as exc:  # noqa: BLE001 - pybullet raises plain errors
+            if self._tmp is not None:
+                self._tmp.cleanup()
+            raise ValueError(f"cannot simulate {robot}: {exc}") from None
+        self._finish_init(p, robot)
+
+    def _world(self, p, urdf, joints, q0, limit) -> World:
+        return World(WorldConfig(
             urdf_path=urdf, joints=joints, time_step=p["time_step"],
             initial_positions=[] if np.size(q0) == 1 and np.ravel(q0)[0] == 0 else q0,
             viscous_friction=p["viscous_friction"], coulomb_friction=p["coulomb_friction"],
@@ -92,6 +121,8 @@ class SimNode(Node):
             effort_limit=_effort_limit(limit),
             position_noise=p["position_noise"], velocity_noise=p["velocity_noise"],
             seed=p["seed"]))
+
+    def _finish_init(self, p, robot) -> None:
         self.mode = p["mode"]
         self.command_timeout = p["command_timeout"]
         self.lockstep_timeout = p["lockstep_timeout"]
@@ -109,6 +140,7 @@ class SimNode(Node):
         self._awaiting_since: float | None = None
         self._timed_out = False
         self.rejected = 0
+        self.reoffers = 0  # lockstep: states offered again (a watchdog's safe command, a timeout)
         self.late_steps = 0  # realtime: periods stepped late, caught up with the held command
         self.missed = 0  # realtime: steps taken before the answer to the previous state came
         self.steps_published = 0
@@ -132,7 +164,7 @@ class SimNode(Node):
                               clock=steady)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_timer(1.0, self._publish_diagnostics, clock=steady)
-        self.get_logger().info(f"{robot if not p['urdf_path'] else urdf}: {w.n} joints "
+        self.get_logger().info(f"{robot if not p['urdf_path'] else p['urdf_path']}: {w.n} joints "
                                f"{w.joint_names}, {self.mode}, dt = {p['time_step']} s")
         self._publish_state()
         if self._thread is not None:
@@ -162,7 +194,7 @@ class SimNode(Node):
                     return
             deadline += period
 
-    def _publish_state(self) -> None:
+    def _publish_state(self, reoffer: bool = False) -> None:
         w = self.world
         q, v, tau = w.state_lists()
         msg = self._state
@@ -173,7 +205,10 @@ class SimNode(Node):
         msg.velocity = v + self._zeros_held
         msg.effort = tau + self._zeros_held
         self._state_pub.publish(msg)  # first: the controller is waiting for it
-        self._awaiting_since = self._t_state_wall = time.perf_counter()
+        self._awaiting_since = time.perf_counter()
+        if reoffer:  # the same state k again: latency and answers still count from its first offer
+            return
+        self._t_state_wall = self._awaiting_since
         self._answered = False
         self.steps_published += 1
         if self.publish_clock:
@@ -185,6 +220,14 @@ class SimNode(Node):
             self._command(msg)
 
     def _command(self, msg: Float64MultiArray) -> None:
+        if self.mode == "lockstep" and msg.layout.dim and \
+                msg.layout.dim[0].label == SAFE_LABEL:
+            # the controller's watchdog: it has not seen our state. The plant waits (it is
+            # paused, not moving): offer the state again instead of stepping on zero torque.
+            if self._awaiting_since is not None:
+                self.reoffers += 1
+                self._publish_state(reoffer=True)
+            return
         try:
             tau = self.world.check_command(msg.data)
         except CommandError as exc:
@@ -212,16 +255,15 @@ class SimNode(Node):
         since = self._awaiting_since
         if since is None or time.perf_counter() - since < self.lockstep_timeout:
             return
-        if self._last_cmd is None:  # no controller yet: offer the state again, do not move
-            self._publish_state()
-            return
-        if not self._timed_out:
+        # No answer: the plant stays paused (a lockstep sim never moves without its answer) and
+        # offers the state again, so a controller that missed it, or a new one, takes it up.
+        if self._last_cmd is not None and not self._timed_out:
             self._timed_out = True
-        self.get_logger().warn(f"no command within lockstep_timeout = {self.lockstep_timeout}"
-                               f" s: stepping with the last command",
-                               throttle_duration_sec=THROTTLE)
-        self.world.step(self._last_cmd)
-        self._publish_state()
+            self.get_logger().warn(f"no command within lockstep_timeout = "
+                                   f"{self.lockstep_timeout} s: paused, offering the state "
+                                   f"again until a controller answers")
+        self.reoffers += 1
+        self._publish_state(reoffer=True)
 
     def _tick_realtime(self) -> None:
         """One period: the last command held (zero after command_timeout), one step, state."""
@@ -251,6 +293,7 @@ class SimNode(Node):
 
         kv = {"mode": self.mode, "sim_time": f"{self.world.time:.3f}",
               "steps": str(self.world.steps), "commands_rejected": str(self.rejected),
+              "reoffers": str(self.reoffers),
               "missed_periods": str(self.missed), "late_steps": str(self.late_steps),
               "latency_us_median": pct(50), "latency_us_p99": pct(99)}
         return DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: simulator",
@@ -267,6 +310,8 @@ class SimNode(Node):
             self._thread.join(timeout=2.0)
         with self._lock:
             self.world.close()
+        if self._tmp is not None:
+            self._tmp.cleanup()
         super().destroy_node()
 
 

@@ -215,3 +215,49 @@ class World:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def loadable_urdf(text: str) -> tuple[str, list[str]]:
+    """A URDF text pybullet can load from any folder, and the mesh files it had to leave out.
+
+    ``package://pkg/path`` meshes are resolved through the ament index where ``pkg`` is
+    installed; a mesh that cannot be found (no such package here, a relative path with no folder
+    to be relative to) has its ``<visual>`` or ``<collision>`` element removed. The dynamics are
+    unaffected: the world reads masses and inertias from the URDF (URDF_USE_INERTIA_FROM_FILE)
+    and collides with nothing.
+    """
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(text)
+    missing: list[str] = []
+    for link in root.iter("link"):
+        for tag in ("visual", "collision"):
+            for element in list(link.findall(tag)):
+                for mesh in element.iter("mesh"):
+                    name = mesh.get("filename", "")
+                    path = _resolve_mesh(name)
+                    if path is None:
+                        missing.append(name)
+                        link.remove(element)
+                        break
+                    mesh.set("filename", path)
+    return ET.tostring(root, encoding="unicode"), missing
+
+
+def _resolve_mesh(name: str) -> str | None:
+    """An absolute path for a mesh URI, or None when there is none on this machine."""
+    from pathlib import Path
+
+    if name.startswith("package://"):
+        pkg, _, rest = name[len("package://"):].partition("/")
+        try:
+            from ament_index_python.packages import get_package_share_directory
+
+            path = Path(get_package_share_directory(pkg)) / rest
+        except Exception:  # noqa: BLE001 - not installed here
+            return None
+    elif name.startswith("file://"):
+        path = Path(name[len("file://"):])
+    else:
+        path = Path(name)
+    return str(path) if path.is_absolute() and path.is_file() else None

@@ -18,6 +18,8 @@ from motion_control.bag.reader import Bag
 
 from ros_helpers import CONFIG, Probe, Proc, fresh_domain
 
+GOLDEN_PARAMS = CONFIG.parent / "test" / "data" / "iiwa_explicit_gains.yaml"  # as recorded
+
 
 def stamp_ns(msg) -> int:
     return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
@@ -70,7 +72,7 @@ def replay(bag: Bag, tmp_path: Path, extra_args: tuple[str, ...] = (), limit: in
     state_pub = n.create_publisher(JointState, "/joint_states", 10)
     traj_pub = n.create_publisher(JointTrajectory, "/motion_controller/joint_trajectory", 10)
     client = n.create_client(SetParameters, "/motion_controller/set_parameters")
-    args = ["--ros-args", "--params-file", str(CONFIG / "iiwa.yaml"),
+    args = ["--ros-args", "--params-file", str(GOLDEN_PARAMS),
             *bag.custom_data["controller_args"].split(), "-p", "state_timeout:=60.0",
             *extra_args]
     ctl = Proc("controller", args, domain, tmp_path)

@@ -220,9 +220,8 @@ def test_fuzzed_input_under_a_joint_law_never_brings_a_node_down(fuzz, batch):
 def test_after_the_joint_fuzz_a_valid_trajectory_is_followed(fuzz):
     fuzz.probe.spin_for(0.5)  # stale after a forged future stamp? the watchdog re-takes states
     fuzz.probe.wait_for(lambda: fuzz.latest_diag().get("watchdog") == "ok", 10, "watchdog ok")
-    t = fuzz.sim_time()
     goal = Q0 + np.array([0.2, 0.1, -0.2, 0.2, 0.1, -0.1, 0.2])
-    fuzz.send([goal], [1.0])
+    t = fuzz.send([goal], [1.0])
     fuzz.wait_sim_time(t + 1.8)
     np.testing.assert_allclose(fuzz.q(), goal, atol=2e-3)
     fuzz.check()

@@ -24,7 +24,7 @@ from ros_helpers import CONFIG, Probe, Proc, fresh_domain
 
 pytestmark = pytest.mark.timeout(180)
 
-IIWA = CONFIG / "iiwa.yaml"
+IIWA = CONFIG.parent / "test" / "data" / "iiwa_explicit_gains.yaml"  # the gains tests expect
 JOINTS = [f"lbr_iiwa_joint_{i}" for i in range(1, 8)]
 Q0 = np.array([0.0, 0.5, 0.0, -1.0, 0.0, 0.8, 0.0])
 
@@ -102,7 +102,9 @@ class System:
         s = self.states[-1]
         return np.array([s.position[list(s.name).index(j)] for j in JOINTS])
 
-    def send(self, positions, times, velocities=None, joints=JOINTS):
+    def send(self, positions, times, velocities=None, joints=JOINTS) -> float:
+        """Publish a trajectory until the controller takes it; the sim time at which its
+        reference started to move (deadlines count from there, not from the first try)."""
         msg = JointTrajectory(joint_names=list(joints))
         for i, (p, t) in enumerate(zip(positions, times, strict=True)):
             pt = JointTrajectoryPoint(positions=[float(x) for x in p],
@@ -116,17 +118,20 @@ class System:
         # A writer can see the reader before the reader has matched the writer, and DDS then
         # drops the message: publish until the reference starts moving (3 tries, bounded).
         self.probe.wait_for(lambda: bool(self.references), 20, "the controller's reference")
-        for _ in range(3):
+        for _ in range(6):
             before = list(self.references[-1].position) if self.references else None
+            sent_at = self.sim_time()
             self.traj_pub.publish(msg)
-            end = self.sim_time() + 0.05
+            end = sent_at + 0.05
             try:
                 self.probe.wait_for(lambda b=before, e=end: self.references and self.sim_time() > e
-                                    and list(self.references[-1].position) != b, 2.0,
+                                    and list(self.references[-1].position) != b, 0.5,
                                     "the reference to move")
-                return
             except AssertionError:
                 continue
+            moved = next((stamp(r) for r in self.references
+                          if stamp(r) >= sent_at and list(r.position) != before), sent_at)
+            return moved
         raise AssertionError("the controller never took the trajectory")
 
     def set_params(self, **values):
@@ -180,8 +185,7 @@ def test_arm_reaches_and_tracks_a_trajectory(system):
     system.wait_sim_time(0.2)
     np.testing.assert_allclose(system.q(), Q0, atol=1e-3)  # holds the start before a trajectory
     goal = Q0 + np.array([0.3, -0.2, 0.3, 0.3, -0.3, 0.3, 0.5])
-    t0 = system.sim_time()
-    system.send([(Q0 + goal) / 2, goal], [1.0, 2.0])
+    t0 = system.send([(Q0 + goal) / 2, goal], [1.0, 2.0])
     system.wait_sim_time(t0 + 2.8)
     np.testing.assert_allclose(system.q(), goal, atol=1e-3)
     moving = [r for r in system.references if t0 < stamp(r) < t0 + 2.0]
@@ -317,9 +321,8 @@ def test_bad_messages_on_every_topic_leave_the_nodes_up_and_tracking(system):
     system.traj_pub.publish(huge)
     system.probe.spin_for(0.5)
     assert all(p.alive() for p in system.procs)
-    t = system.sim_time()
     goal = Q0 + np.array([0.2, 0.1, -0.2, 0.2, 0.1, -0.1, 0.2])
-    system.send([goal], [1.0])
+    t = system.send([goal], [1.0])
     system.wait_sim_time(t + 1.5)
     np.testing.assert_allclose(system.q(), goal, atol=2e-3)
     assert system.non_finite_commands == 0
@@ -420,8 +423,7 @@ def test_realtime_mode_runs_at_wall_clock_and_holds(system):
     assert 0.98 < rate < 1.02, rate
     np.testing.assert_allclose(system.q(), Q0, atol=5e-3)
     goal = Q0 + 0.2
-    t = system.sim_time()
-    system.send([goal], [1.0])
+    t = system.send([goal], [1.0])
     system.wait_sim_time(t + 1.5, timeout=10)
     np.testing.assert_allclose(system.q(), goal, atol=5e-3)
     assert system.non_finite_commands == 0

@@ -25,7 +25,7 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent.parent
-PARAMS = ROOT / "config" / "iiwa.yaml"
+PARAMS = ROOT / "test" / "data" / "iiwa_explicit_gains.yaml"
 TOPICS = ["/joint_states", "/effort_controller/commands", "/motion_controller/reference",
           "/motion_controller/joint_trajectory", "/parameter_events"]
 Q0 = np.array([0.0, 0.5, 0.0, -1.0, 0.0, 0.8, 0.0])
@@ -62,7 +62,7 @@ def record(name: str, ctl_args: list[str], sim_args: list[str], switch) -> Path:
            "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "PYTHONUNBUFFERED": "1"}
     limit = RobotModel.from_builtin("iiwa").effort_limit
     writer = BagWriter(out, custom_data={
-        "robot": "iiwa", "params_file": "config/iiwa.yaml",
+        "robot": "iiwa", "params_file": "test/data/iiwa_explicit_gains.yaml",
         "controller_args": " ".join(ctl_args), "controller": ctl_args[-1].split(":=")[1],
         "effort_limit": ",".join(f"{x:g}" for x in limit)})
     ctx = rclpy.context.Context()

@@ -1,0 +1,250 @@
+"""Safe by default: derived gains hold every arm, the sampled-loop check agrees with pybullet on
+both sides of its bound, the divergence guard trips on run-aways and not on hard moves."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from motion_control import settings
+from motion_control.errors import GainError
+from motion_control.gains import make_gains
+from motion_control.guard import WINDOW
+from motion_control.laws import JOINT_LAWS, TASK_LAWS, make_law
+from motion_control.loop import ControlLoop
+from motion_control.model import RobotModel
+from motion_control.robots import builtin_urdf_path
+from motion_control.stability import spectral_radius
+from sim_bridge.world import World, WorldConfig
+
+H = 1e-3
+START = {"iiwa": [0.0, 0.5, 0.0, -1.0, 0.0, 0.8, 0.0],
+         "panda": [0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8],
+         "xarm6": [0.0, 0.2, -1.6, 0.0, 1.2, 0.0]}
+MODELS = {name: RobotModel.from_builtin(name) for name in START}
+
+
+def world(name: str, q0, **kw) -> World:
+    m = MODELS.get(name) or RobotModel.from_builtin(name)
+    return World(WorldConfig(str(builtin_urdf_path(name)), joints=m.joint_names,
+                             initial_positions=list(q0), effort_limit="urdf", **kw))
+
+
+def simulate(name, loop, q_d, seconds, delay=0, q0=None, **world_kw):
+    """Run loop against pybullet with a constant joint reference; (q, v) (K, n) and the step
+    at which the guard tripped (None)."""
+    q0 = np.array(START[name] if q0 is None else q0)
+    qs, vs, trip = [], [], None
+    with world(name, q0, **world_kw) as w:
+        n = w.n
+        held = np.zeros(n)
+        for k in range(int(seconds / H)):
+            q, v = w.true_state()
+            tau = loop.step(q, v, q_d, np.zeros(n), np.zeros(n), H)
+            if trip is None and loop.guard.reason:
+                trip = k
+            w.step(held if delay else tau)
+            held = tau
+            qs.append(q)
+            vs.append(v)
+    return np.array(qs), np.array(vs), trip
+
+
+# ----------------------------------------------------------------- defaults hold every arm
+@pytest.mark.parametrize("law", JOINT_LAWS)
+@pytest.mark.parametrize("robot", sorted(START))
+def test_with_only_the_law_named_every_joint_law_holds_a_move_on_every_arm(robot, law):
+    m = MODELS[robot]
+    q0 = np.array(START[robot])
+    built = settings.build(m, {"controller": law}, q=q0)
+    loop = ControlLoop(built.law, built.effort_limit)
+    q_d = q0 + 0.15
+    qs, vs, trip = simulate(robot, loop, q_d, 4.0)
+    assert trip is None, loop.guard.reason
+    q = qs[-1]
+    assert np.abs(vs[-200:]).max() < 0.05  # at rest
+    if law == "pd":  # the seed: a steady error under gravity, e = K_p⁻¹ g(q)
+        np.testing.assert_allclose(q_d - q, m.gravity(q) / built.law.kp, atol=1e-3)
+        assert np.abs(q_d - q).max() > 1e-3  # really a gravity error, not exact
+    else:
+        assert np.abs(q_d - q).max() < 0.01
+
+
+@pytest.mark.parametrize("law", TASK_LAWS)
+@pytest.mark.parametrize("robot", ["iiwa", "xarm6"])
+def test_with_only_the_law_named_every_task_law_regulates_a_pose_step(robot, law):
+    m = MODELS[robot]
+    q0 = np.array(START[robot])
+    built = settings.build(m, {"controller": law}, q=q0)
+    loop = ControlLoop(built.law, built.effort_limit)
+    built.law.hold_posture(q0)
+    T0 = m.frame_placement(q0, built.law.task.frame)
+    T_d = pin.SE3(T0.rotation @ pin.exp3(np.array([0.0, 0.2, 0.0])),
+                  T0.translation + np.array([0.05, 0.0, -0.03]))
+    z = np.zeros(6)
+    # the derived task_pd_gravity gains ring slowly (lightly damped coupled modes): 12.5 s
+    seconds = 12.5 if law == "task_pd_gravity" else 5.0
+    with world(robot, q0) as w:
+        for _ in range(int(seconds / H)):
+            q, v = w.true_state()
+            w.step(loop.step(q, v, T_d, z, z, H))
+        q, v = w.true_state()
+    assert loop.guard.reason is None
+    T = m.frame_placement(q, built.law.task.frame)
+    assert np.linalg.norm(T.translation - T_d.translation) < 1e-3
+    assert np.linalg.norm(pin.log3(T.rotation.T @ T_d.rotation)) < 0.01
+
+
+def test_pid_laws_run_with_no_gain_given_and_are_hurwitz():
+    m = MODELS["iiwa"]
+    built = settings.build(m, {"controller": "pid_inverse_dynamics"}, q=np.array(START["iiwa"]))
+    g = built.law
+    assert np.all(g.ki > 0) and np.all(g.ki < g.kp * g.kv)  # Routh–Hurwitz
+    # the derived K_i puts a double real pole at −ω/3: s³ + 2ω s² + ω² s + (4/27) ω³
+    omega = 20.0
+    roots = np.roots([1.0, g.kv[0], g.kp[0], g.ki[0]])
+    np.testing.assert_allclose(np.sort(roots.real), [-4 * omega / 3, -omega / 3, -omega / 3],
+                               rtol=1e-5)
+    assert settings.build(m, {"controller": "pid"}, q=np.array(START["iiwa"])).law.ki.min() > 0
+
+
+def test_pd_defaults_scale_with_each_joints_free_inertia():
+    m = MODELS["panda"]
+    q0 = np.array(START["panda"])
+    law = settings.build(m, {"controller": "pd"}, q=q0).law
+    free = 1.0 / np.diag(np.linalg.inv(m.mass_matrix(q0)))
+    np.testing.assert_allclose(law.kp, 400.0 * free)
+    np.testing.assert_allclose(law.kv, 40.0 * free)
+
+
+# ----------------------------------------------------------------- the check against pybullet
+def _diverges(qs, e0) -> bool:
+    return bool(np.abs(qs[-100:]).max() > 10 * e0 or not np.isfinite(qs).all())
+
+
+@pytest.mark.parametrize("delay", [0, 1])
+def test_the_check_is_exact_for_inverse_dynamics_on_both_sides_of_the_bound(pendulum, delay):
+    """One joint under computed torque: ρ(Φ) < 1 exactly where pybullet's loop stays bounded."""
+    kp = 400.0
+    # the bound on K_v at margin 1, by bisection on the check itself
+    lo, hi = 0.0, 4000.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if spectral_radius([[kp]], [[mid]], None, H, delay) < 1 else (lo, mid)
+    bound = lo
+    if delay == 0:  # the closed form for semi-implicit Euler: h K_v < 2 − h² K_p / 2
+        assert bound == pytest.approx(2 / H - H * kp / 2, rel=1e-9)
+    e0 = 0.01
+    for factor in (0.97, 1.03):
+        kv = bound * factor
+        law = make_law("inverse_dynamics", pendulum, make_gains(1, kp=kp, kv=kv))
+        loop = ControlLoop(law, np.array([np.inf]))
+        qs = []
+        with World(WorldConfig(str(builtin_urdf_path("pendulum")), initial_positions=[e0])) as w:
+            held = np.zeros(1)
+            for _ in range(3000):
+                q, v = w.true_state()
+                tau = loop.step(q, v, np.zeros(1), np.zeros(1), np.zeros(1), H)
+                w.step(held if delay else tau)
+                held = tau
+                qs.append(q[0])
+        assert _diverges(np.array(qs), e0) == (factor > 1), (delay, factor, bound)
+
+
+def test_the_check_agrees_with_pybullet_for_pd_on_the_iiwa_wrist():
+    """PD (the linearisation, not exact): sweep K_v of joint 7 across the check's bound."""
+    m = MODELS["iiwa"]
+    q0 = np.array(START["iiwa"])
+    base = settings.build(m, {"controller": "pd"}, q=q0).law
+
+    def rho(kv7):
+        kv = base.kv.copy()
+        kv[6] = kv7
+        law = make_law("pd", m, make_gains(7, kp=base.kp, kv=kv))
+        from motion_control.stability import law_loops, worst
+        return worst(law_loops(law, q0)[0], H, 1.0)[0], law
+
+    lo, hi = 0.0, 5.0
+    for _ in range(50):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if rho(mid)[0] < 1 else (lo, mid)
+    for factor, unstable in ((0.9, False), (1.1, True)):
+        r, law = rho(lo * factor)
+        assert (r >= 1) == unstable
+        loop = ControlLoop(law, m.effort_limit)
+        # delay 1 is the worst case the check takes at this bound? run the delay it chose
+        worst_delay = max((spectral_radius(*_mats(law, q0), H, d), d) for d in (0, 1))[1]
+        qs, _, _ = simulate("iiwa", loop, q0 + 0.01, 3.0, delay=worst_delay)
+        assert _diverges(qs[:, 6] - q0[6] - 0.01, 0.01) == unstable, (factor, lo)
+
+
+def _mats(law, q):
+    from motion_control.stability import law_loops
+    loop = law_loops(law, q)[0]
+    return loop.matrices(loop.gains)
+
+
+def test_an_unstable_gain_is_refused_naming_joint_gain_and_bound():
+    m = MODELS["iiwa"]
+    with pytest.raises(GainError, match=r"kv\[6\] = 20 on lbr_iiwa_joint_7 \(inertia "
+                                        r"0\.000\d+ kg m²\) makes the sampled loop unstable at "
+                                        r"a 1 ms period.*kv\[6\] must be below 0\.\d+"):
+        settings.build(m, {"controller": "pd", "kv": [0, 0, 0, 0, 0, 0, 20.0]},
+                       q=np.array(START["iiwa"]))
+
+
+def test_stability_margin_zero_turns_the_check_off_and_a_bad_margin_is_refused():
+    m = MODELS["iiwa"]
+    settings.build(m, {"controller": "pd", "kv": 20.0, "stability_margin": 0.0})
+    with pytest.raises(settings.SettingsError, match="stability_margin must be >= 1"):
+        settings.build(m, {"stability_margin": 0.5})
+
+
+# ----------------------------------------------------------------- the divergence guard
+def test_a_saturating_one_radian_shoulder_step_under_inverse_dynamics_does_not_trip():
+    m = MODELS["iiwa"]
+    q0 = np.array(START["iiwa"])
+    built = settings.build(m, {"controller": "inverse_dynamics"}, q=q0)
+    loop = ControlLoop(built.law, built.effort_limit)
+    q_d = q0 + np.array([0, 1.0, 0, 0, 0, 0, 0])
+    qs, _, trip = simulate("iiwa", loop, q_d, 1.5)
+    assert loop.saturations > 10  # it is a saturating move
+    assert trip is None, loop.guard.reason
+    assert np.abs(qs[-1] - q_d).max() < 1e-3
+
+
+@pytest.mark.parametrize("case", ["payload", "unstable_gain"])
+def test_a_run_away_trips_the_guard_before_any_joint_passes_its_velocity_limit(case):
+    m = MODELS["iiwa"]
+    q0 = np.array(START["iiwa"])
+    if case == "payload":  # 100 kg the model lacks: the arm cannot hold it
+        values, world_kw = {"controller": "inverse_dynamics"}, {
+            "payload_mass": 100.0, "payload_link": "lbr_iiwa_link_7"}
+    else:  # a wrist K_v the check refuses, forced through with the check off
+        values, world_kw = {"controller": "pd", "kv": [0, 0, 0, 0, 0, 0, 2.0],
+                            "stability_margin": 0.0}, {}
+    built = settings.build(m, values, q=q0)
+    loop = ControlLoop(built.law, built.effort_limit)
+    _, vs, trip = simulate("iiwa", loop, q0, 1.0, **world_kw)
+    assert trip is not None
+    assert trip * H < 0.35  # documented: within 0.35 s here (speed or no-progress rule)
+    before = np.abs(vs[:trip]).max(axis=0)
+    assert np.all(before <= m.velocity_limit), before
+
+
+def test_the_guard_window_rule_trips_on_saturation_without_progress():
+    from motion_control.guard import DivergenceGuard
+    g = DivergenceGuard(np.full(2, 10.0))
+    g.start(0.5)
+    steps = int(round(WINDOW / H))
+    for _ in range(steps - 1):
+        assert not g.observe_step(True, H)
+    assert g.observe_step(True, H)
+    assert g.close_window(0.5)  # saturated all along, error not falling
+    assert "did not fall" in g.reason
+    g.reset()
+    g.start(0.5)
+    for _ in range(steps):
+        g.observe_step(True, H)
+    assert not g.close_window(0.4)  # falling: a hard move, not a run-away

@@ -162,8 +162,13 @@ def derive_joint_gains(name: str, M: np.ndarray, omega: np.ndarray, zeta: np.nda
 
 def _given_or_derived(name: str, value: Any, derived: np.ndarray, n: int,
                       used: set[str]) -> np.ndarray:
-    """The gain ``name`` (n,): each entry given, or derived where it is 0."""
+    """The gain ``name`` (n,): each entry given, or derived where it is 0 (negative refused)."""
     given = per_joint(name, _numbers(name, value), n)
+    bad = np.flatnonzero(given < 0)
+    if bad.size:
+        i = int(bad[0])
+        raise SettingsError(f"{name}[{i}] = {given[i]:g} is not positive (0: derived from the "
+                            f"bandwidth)")
     if np.any(given == 0):
         used.add(name)
     return np.where(given == 0, derived, given)
@@ -174,9 +179,13 @@ def build(model: RobotModel, values: Mapping[str, Any], q: np.ndarray | None = N
     """Validate ``values`` (DEFAULTS overridden) as a whole and build the law they describe.
 
     Gains left at 0 are derived at the configuration q (n,) (default: reference_configuration);
-    the law's sampled closed loop, linearised at q, is then checked at ``period`` s (default:
-    loop_period) with ``stability_margin``. Raises a MotionControlError naming what to change.
+    when q is given (the arm's configuration is known), the law's sampled closed loop,
+    linearised at q, is checked at ``period`` s (default: loop_period) with
+    ``stability_margin``: a configuration the arm is not in proves nothing, so the controller
+    checks at its first state and on every change after it. Raises a MotionControlError naming
+    what to change.
     """
+    check = q is not None
     v = {**DEFAULTS, **values}
     name = v["controller"]
     if not isinstance(name, str):
@@ -206,8 +215,10 @@ def build(model: RobotModel, values: Mapping[str, Any], q: np.ndarray | None = N
     else:
         d = {k: np.zeros(n) for k in ("kp", "kv", "ki")}
     use_omega = name in USES_NATURAL_FREQUENCY and np.all(omega > 0)
-    gains = {k: (d[k] if use_omega and k != "ki" else
-                 _given_or_derived(k, v[k], d[k], n, derived)) for k in ("kp", "kv", "ki")}
+    # every gain given is checked, also those the ω, ζ form replaces: nothing invalid is kept
+    gains = {k: _given_or_derived(k, v[k], d[k], n, derived) for k in ("kp", "kv", "ki")}
+    if use_omega:
+        gains["kp"], gains["kv"] = d["kp"], d["kv"]
     if use_omega:
         derived |= {"kp", "kv"}
     if name not in ("pid", "pid_inverse_dynamics"):
@@ -238,7 +249,7 @@ def build(model: RobotModel, values: Mapping[str, Any], q: np.ndarray | None = N
                             f"{v['stale_command']!r}")
     task = task_config(model, v, name, q, derived)
     law = make_law(name, model, gains, mismatch=mismatch, task=task)
-    if margin:
+    if margin and check:
         for loop in law_loops(law, q, derived):
             check_loop(loop, period, margin, name)
     return Built(law, limit, v["stale_command"], derived, q.copy(), period)

@@ -60,7 +60,8 @@ def test_with_only_the_law_named_every_joint_law_holds_a_move_on_every_arm(robot
     built = settings.build(m, {"controller": law}, q=q0)
     loop = ControlLoop(built.law, built.effort_limit)
     q_d = q0 + 0.15
-    qs, vs, trip = simulate(robot, loop, q_d, 4.0)
+    # pid's integral is slow by design (K_i = ω³ M̄ / 27): it removes the gravity error in ~10 s
+    qs, vs, trip = simulate(robot, loop, q_d, 10.0 if law == "pid" else 4.0)
     assert trip is None, loop.guard.reason
     q = qs[-1]
     assert np.abs(vs[-200:]).max() < 0.05  # at rest
@@ -124,32 +125,25 @@ def _diverges(qs, e0) -> bool:
 
 
 @pytest.mark.parametrize("delay", [0, 1])
-def test_the_check_is_exact_for_inverse_dynamics_on_both_sides_of_the_bound(pendulum, delay):
-    """One joint under computed torque: ρ(Φ) < 1 exactly where pybullet's loop stays bounded."""
+def test_the_check_is_exact_for_inverse_dynamics_on_both_sides_of_the_bound(delay):
+    """Computed torque on the iiwa (plant = model): ρ(Φ) < 1 exactly where pybullet's loop
+    stays bounded, a few percent either side of the bound. (The pendulum URDF will not do:
+    its tip has no inertial, which pybullet reads as 1 kg and Pinocchio as none.)"""
     kp = 400.0
-    # the bound on K_v at margin 1, by bisection on the check itself
-    lo, hi = 0.0, 4000.0
+    lo, hi = 0.0, 4000.0  # the bound on K_v at margin 1, by bisection on the check itself
     for _ in range(60):
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if spectral_radius([[kp]], [[mid]], None, H, delay) < 1 else (lo, mid)
     bound = lo
     if delay == 0:  # the closed form for semi-implicit Euler: h K_v < 2 − h² K_p / 2
         assert bound == pytest.approx(2 / H - H * kp / 2, rel=1e-9)
-    e0 = 0.01
+    m = MODELS["iiwa"]
+    q0 = np.array(START["iiwa"])
     for factor in (0.97, 1.03):
-        kv = bound * factor
-        law = make_law("inverse_dynamics", pendulum, make_gains(1, kp=kp, kv=kv))
-        loop = ControlLoop(law, np.array([np.inf]))
-        qs = []
-        with World(WorldConfig(str(builtin_urdf_path("pendulum")), initial_positions=[e0])) as w:
-            held = np.zeros(1)
-            for _ in range(3000):
-                q, v = w.true_state()
-                tau = loop.step(q, v, np.zeros(1), np.zeros(1), np.zeros(1), H)
-                w.step(held if delay else tau)
-                held = tau
-                qs.append(q[0])
-        assert _diverges(np.array(qs), e0) == (factor > 1), (delay, factor, bound)
+        law = make_law("inverse_dynamics", m, make_gains(7, kp=kp, kv=bound * factor))
+        loop = ControlLoop(law, np.full(7, np.inf))
+        qs, _, _ = simulate("iiwa", loop, q0 + 0.01, 1.0, delay=delay)
+        assert _diverges(qs - q0 - 0.01, 0.01) == (factor > 1), (delay, factor, bound)
 
 
 def test_the_check_agrees_with_pybullet_for_pd_on_the_iiwa_wrist():

@@ -48,7 +48,11 @@ def plan(bag: Bag):
     trajs = [m for m in bag.on("/motion_controller/joint_trajectory")]
     out = list(after_stamp.pop(-1, []))
     ti = 0
+    last = None
     for m, st in states:
+        if stamp_ns(st) == last:
+            continue  # a state the lockstep sim offered again: answered once, never twice
+        last = stamp_ns(st)
         while ti < len(trajs) and trajs[ti].log_time < m.log_time:
             out.append(("trajectory", trajs[ti].data))
             ti += 1

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import math
 import signal
+from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import Parameter as ParameterMsg
@@ -16,6 +18,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from motion_control import settings
 from motion_control.gains import make_gains
 from motion_control.laws import JOINT_LAWS, make_law
 from motion_control.model import RobotModel
@@ -686,3 +689,48 @@ def test_a_refused_request_changes_nothing_not_even_monitor_every():
     finally:
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
+
+
+def test_robot_description_alone_brings_up_sim_and_controller_on_that_arm(tmp_path):
+    """A params file with only the xarm6 URDF text as robot_description (no robot, no joints):
+    both nodes run the xarm6, and every joint law holds it with the derived defaults."""
+    urdf = (Path(__import__("pybullet_data").getDataPath()) / "xarm/xarm6_robot.urdf").read_text()
+    model = RobotModel(urdf)
+    params = tmp_path / "xarm6_description.yaml"
+    params.write_text(yaml.safe_dump({"/**": {"ros__parameters": {
+        "robot_description": urdf, "initial_positions": [0.0, 0.2, -1.6, 0.0, 1.2, 0.0]}}}))
+    domain = fresh_domain()
+    probe = Probe(domain)
+    states: list[JointState] = []
+    probe.node.create_subscription(JointState, "/joint_states", states.append, 100)
+    client = probe.node.create_client(SetParameters, "/motion_controller/set_parameters")
+    sim = Proc("sim", ["--ros-args", "--params-file", str(params)], domain, tmp_path)
+    ctl = Proc("controller", ["--ros-args", "--params-file", str(params)], domain, tmp_path)
+    try:
+        probe.wait_for(lambda: len(states) > 100, 30, "states from the sim")
+        assert list(states[-1].name) == [f"joint{i}" for i in range(1, 7)]
+        q0 = np.array(states[-1].position)
+        for law in JOINT_LAWS:
+            req = SetParameters.Request(parameters=[ParameterMsg(
+                name="controller", value=ParameterValue(type=ParameterType.PARAMETER_STRING,
+                                                        string_value=law))])
+            res = probe.call(client, req).results[0]
+            assert res.successful, (law, res.reason)
+            q_switch = np.array(states[-1].position)
+            n0 = len(states)
+            probe.wait_for(lambda n=n0: len(states) > n + 1500, 30, f"1.5 s under {law}")
+            q = np.array(states[-1].position)
+            rest = 0.1 if law == "pid" else 0.05  # pid's slow integral still settling
+            assert np.abs(np.array(states[-1].velocity)).max() < rest, law
+            if law == "pd":  # the seed: a steady error under gravity, e = K_p⁻¹ g(q)
+                kp = settings.build(model, {"controller": "pd"}, q=q_switch).law.kp
+                np.testing.assert_allclose(q0 - q, model.gravity(q) / kp, atol=0.01)
+            elif law != "pid":  # pid removes that error slowly (K_i = ω³ M̄ / 27)
+                assert np.abs(q - q0).max() < 0.01, (law, q - q0)
+        assert "joint(s)" not in ctl.output()
+    finally:
+        codes = {p.name: (p.stop(), p.output()) for p in (ctl, sim)}
+        probe.close()
+    for name, (code, out) in codes.items():
+        assert code == 0 and "Traceback" not in out, f"{name}:\n{out}"
+    assert "xarm6" in codes["controller"][1]  # the model the controller built is the xarm6

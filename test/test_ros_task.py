@@ -191,3 +191,33 @@ def s_joint_trajectory():
 
     return JointTrajectory(joint_names=JOINTS, points=[JointTrajectoryPoint(
         positions=[0.1] * 7, time_from_start=Duration(sec=1))])
+
+
+def test_an_unreachable_target_is_refused_with_the_reason_and_a_reachable_one_is_followed(
+        task_system):
+    s = task_system
+    s.wait_sim_time(0.2)
+    s.probe.wait_for(lambda: bool(s.task_errors), 20, "~/task_error")
+    T0 = s.pose()
+    far = T0.copy()
+    far[:3, 3] = [1.5, 0.0, 0.5]  # beyond the iiwa's 1.10 m from its first joint
+    ctl = s.procs[1]
+    for _ in range(10):  # the first publish may precede matching: until the refusal is logged
+        s.target_pub.publish(pose_msg(far))
+        s.probe.spin_for(0.3)
+        if "outside the workspace" in ctl.output():
+            break
+    out = ctl.output()
+    assert "target pose rejected, current motion continues: target is outside the workspace" \
+        in out, out
+    assert "the arm reaches at most 1.10" in out
+    t = s.sim_time()
+    s.wait_sim_time(t + 0.5)
+    np.testing.assert_allclose(s.pose()[:3, 3], T0[:3, 3], atol=1e-6)  # nothing moved
+    target = T0.copy()
+    target[:3, 3] += [0.05, 0.0, -0.05]
+    s.publish_until(s.target_pub, pose_msg(target),
+                    lambda: s.task_refs and abs(s.task_refs[-1].pose.position.x - target[0, 3])
+                    < 1e-9, "target pose")
+    s.wait_sim_time(s.sim_time() + 2.0)
+    assert np.linalg.norm(s.pose()[:3, 3] - target[:3, 3]) < 1e-4

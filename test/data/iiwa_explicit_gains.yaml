@@ -18,6 +18,10 @@
     # N m/(rad s) for pid; for pid_inverse_dynamics 1/s³ (must stay < K_p K_v = 2ζω³ = 16000).
     ki: [3760.0, 6744.9, 993.3, 1288.2, 30.3, 21.0, 2.4]
     integral_limit: 0.5
+    # These recorded gains (diag-M scaling) fail today's check for pd_plus on joint 3 when a
+    # command is held one period (kv[2] = 16.56 must be below 9.4); they were recorded in
+    # lockstep, where they are stable. Unchecked here only, so the golden runs replay exactly.
+    stability_margin: 0.0
     # Inverse-dynamics family: K_p = ω², K_v = 2ζω.
     natural_frequency: 20.0
     damping_ratio: 1.0

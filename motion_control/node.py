@@ -42,6 +42,7 @@ THROTTLE = 1.0  # s between repeats of one log line about bad input
 #: applies it like any command; a lockstep sim never steps on it and re-offers its state
 SAFE_LABEL = "safe_command"
 LOCKSTEP_DEAD = 2.0  # s: a lockstep sim silent this long is reported stale (WARN)
+WATCHDOG_PERIOD = 0.02  # s
 PERIOD_SAMPLES = 50  # state periods measured before the stability check uses them
 MAX_DT = 0.1  # s; a longer gap between states does not feed the integrator
 TASK_AXES = ["x", "y", "z", "rx", "ry", "rz"]  # names of ~/task_error's six entries
@@ -145,7 +146,8 @@ class ControllerNode(Node):
                                  self._on_task_trajectory, 10)
         self.create_subscription(PoseStamped, "~/target_pose", self._on_target_pose, 10)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(0.02, self._watchdog, clock=steady)
+        self._watchdog_tick: float | None = None
+        self.create_timer(WATCHDOG_PERIOD, self._watchdog, clock=steady)
         self.create_timer(1.0, self._publish_diagnostics, clock=steady)
         self._cmd = Float64MultiArray()
         self._safe_cmd = Float64MultiArray()
@@ -231,9 +233,8 @@ class ControllerNode(Node):
                                             np.full(self.model.n, settings.DEFAULTS[
                                                 "natural_frequency"]), np.ones(self.model.n))
             self._hold_kd = d["kv"]
-            self.get_logger().error(f"safe hold ({self._stale_command} torque with joint "
-                                    f"damping): {reason}; send a trajectory or target, or set "
-                                    f"a parameter, to resume")
+            self.get_logger().error(f"safe hold (gravity and joint damping): {reason}; send a "
+                                    f"trajectory or target, or set a parameter, to resume")
 
     def _clear_trip(self, why: str, hold: bool = True) -> None:
         """Leave the safe hold: the reference from the measured configuration (``hold``; a new
@@ -247,9 +248,10 @@ class ControllerNode(Node):
         self.loop.guard.reset()
 
     def _hold_command(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """The safe hold while states flow, model order: g(q) (stale_command gravity) or 0,
-        minus a stable joint damping K_d q̇ (the derived PD K_v), clamped."""
-        tau = self.model.gravity(q) if self._stale_command == "gravity" else np.zeros(self.model.n)
+        """The safe hold while states flow (model order): τ = g(q) − K_d q̇, clamped, with K_d
+        the derived PD K_v (stable by the check). States flow, so g(q) is exact; stale_command
+        is for when they do not."""
+        tau = self.model.gravity(q)
         tau -= self._hold_kd * v
         return np.clip(tau, self.loop.lower, self.loop.upper)
 
@@ -529,9 +531,15 @@ class ControllerNode(Node):
         return float(self.get_parameter("state_timeout").value)
 
     def _watchdog(self) -> None:
-        if self._last_valid_wall is None:
+        now = time.perf_counter()
+        late = self._watchdog_tick is not None and now - self._watchdog_tick > 3 * WATCHDOG_PERIOD
+        self._watchdog_tick = now
+        if self._last_valid_wall is None or late:
+            # a late tick means this process itself was stalled: states may be waiting in the
+            # queue, so the age proves nothing yet (measured: whole-process stalls of ~0.5 s on
+            # a 2-core machine while another ROS process starts)
             return
-        age = time.perf_counter() - self._last_valid_wall
+        age = now - self._last_valid_wall
         if age <= self._state_timeout():
             return
         if not self.stale:

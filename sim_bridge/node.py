@@ -32,6 +32,7 @@ from sim_bridge.world import CommandError, World, WorldConfig, loadable_urdf
 
 THROTTLE = 1.0
 SAFE_LABEL = "safe_command"  # motion_controller's watchdog command (layout.dim[0].label)
+STARTUP_REOFFER = 0.5  # s: lockstep, until a first command, the state is offered this often
 
 
 def _effort_limit(value):
@@ -58,7 +59,7 @@ class SimNode(Node):
             ("robot_description", "", ro), ("robot", "iiwa", ro), ("urdf_path", "", ro),
             ("mode", "lockstep", ro),
             ("time_step", 0.001, ro), ("command_timeout", 0.1, ro),
-            ("lockstep_timeout", 0.5, ro), ("publish_clock", True, ro),
+            ("lockstep_timeout", 2.0, ro), ("publish_clock", True, ro),
             ("wait_for_subscribers", 0, ro),
             ("initial_positions", 0.0, dyn), ("viscous_friction", 0.0, dyn),
             ("coulomb_friction", 0.0, dyn), ("disturbance", 0.0, dyn),
@@ -160,13 +161,15 @@ class SimNode(Node):
             # irregularly here, which aliased steps against the replies (seen: 23 % missed).
             self._thread = threading.Thread(target=self._realtime_loop, daemon=True)
         else:
-            self.create_timer(min(0.01, self.lockstep_timeout / 5), self._check_lockstep,
+            self.create_timer(min(0.01, STARTUP_REOFFER / 5), self._check_lockstep,
                               clock=steady)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_timer(1.0, self._publish_diagnostics, clock=steady)
         self.get_logger().info(f"{robot if not p['urdf_path'] else p['urdf_path']}: {w.n} joints "
                                f"{w.joint_names}, {self.mode}, dt = {p['time_step']} s")
         self._publish_state()
+        if self.mode == "lockstep":  # offered twice: a controller knows the plant waits for it
+            self._publish_state(reoffer=True)
         if self._thread is not None:
             self._thread.start()
 
@@ -253,7 +256,8 @@ class SimNode(Node):
 
     def _check_lockstep(self) -> None:
         since = self._awaiting_since
-        if since is None or time.perf_counter() - since < self.lockstep_timeout:
+        wait = STARTUP_REOFFER if self._last_cmd is None else self.lockstep_timeout
+        if since is None or time.perf_counter() - since < wait:
             return
         # No answer: the plant stays paused (a lockstep sim never moves without its answer) and
         # offers the state again, so a controller that missed it, or a new one, takes it up.
@@ -263,6 +267,8 @@ class SimNode(Node):
                                    f"{self.lockstep_timeout} s: paused, offering the state "
                                    f"again until a controller answers")
         self.reoffers += 1
+        if self._last_cmd is None:  # never answered: a fresh offer (latency counts from it),
+            self._publish_state()  # twice, as the first
         self._publish_state(reoffer=True)
 
     def _tick_realtime(self) -> None:

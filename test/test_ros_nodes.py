@@ -39,7 +39,8 @@ def stamp(msg) -> float:
 class System:
     """sim + controller processes and a probe that records what they publish."""
 
-    def __init__(self, tmp_path, sim_args=(), ctl_args=(), start=True):
+    def __init__(self, tmp_path, sim_args=(), ctl_args=(), start=True, params=None):
+        self.params = IIWA if params is None else params  # a params file for both nodes
         self.domain = fresh_domain()
         self.tmp = tmp_path
         self.probe = Probe(self.domain)
@@ -85,13 +86,14 @@ class System:
                 self.diagnostics.append({kv.key: kv.value for kv in st.values})
 
     def start_sim(self, *args):
-        p = Proc("sim", ["--ros-args", "--params-file", str(IIWA), *args], self.domain, self.tmp)
+        p = Proc("sim", ["--ros-args", "--params-file", str(self.params), *args], self.domain,
+                 self.tmp)
         self.procs.append(p)
         return p
 
     def start_controller(self, *args):
-        p = Proc("controller", ["--ros-args", "--params-file", str(IIWA), *args], self.domain,
-                 self.tmp)
+        p = Proc("controller", ["--ros-args", "--params-file", str(self.params), *args],
+                 self.domain, self.tmp)
         self.procs.append(p)
         return p
 
@@ -303,6 +305,10 @@ def test_bad_messages_on_every_topic_leave_the_nodes_up_and_tracking(system):
     state_pub = n.create_publisher(JointState, "/joint_states", 10)
     cmd_pub = n.create_publisher(Float64MultiArray, "/effort_controller/commands", 10)
     system.wait_sim_time(0.2)
+    # matched both ways before the first bad message (the probe listens too: 2 readers each)
+    system.probe.wait_for(lambda: state_pub.get_subscription_count() >= 2
+                          and cmd_pub.get_subscription_count() >= 2, 20, "the nodes' readers")
+    system.probe.spin_for(0.3)
     for _ in range(3):
         for msg in bad_states():
             state_pub.publish(msg)

@@ -74,7 +74,34 @@ def main() -> None:
         ratio = f"{us / bare_us[b]:6.2f}" if b != "none" else "     -"
         print(f"{name:30s} {us:8.2f} {b:>14s} {bare_us[b]:8.2f} {ratio} "
               f"{us / bare_us['rnea']:7.2f}")
+    guard_bench(model, gains, states, repeats)
     task_bench(model, gains, states, repeats, bare_us["rnea"])
+
+
+class _NoGuard:
+    """The divergence guard's interface doing nothing: the step without the guard."""
+
+    needs_start = False
+
+    def observe_velocity(self, v_list):
+        return False
+
+    def observe_step(self, saturated, dt):
+        return False
+
+
+def guard_bench(model: RobotModel, gains, states, repeats: int) -> None:
+    """The divergence guard's cost per step: inverse_dynamics with and without it, interleaved
+    (5 rounds each) so machine noise falls on both alike; the median difference."""
+    law = make_law("inverse_dynamics", model, gains)
+    with_guard, without = ControlLoop(law), ControlLoop(law)
+    without.guard = _NoGuard()
+    a, b = [], []
+    for _ in range(5):
+        a.append(median_us(with_guard.step, states, repeats))
+        b.append(median_us(without.step, states, repeats))
+    print(f"\ndivergence guard: inverse_dynamics step {np.median(a):.2f} µs with it, "
+          f"{np.median(b):.2f} µs without: {np.median(a) - np.median(b):.2f} µs per step")
 
 
 def task_bench(model: RobotModel, gains, states, repeats: int, rnea_us: float) -> None:

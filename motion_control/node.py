@@ -41,6 +41,10 @@ THROTTLE = 1.0  # s between repeats of one log line about bad input
 #: the label of the watchdog's safe command (layout.dim[0].label): a realtime sim or a driver
 #: applies it like any command; a lockstep sim never steps on it and re-offers its state
 SAFE_LABEL = "safe_command"
+#: every answer names the state it answers, "answers <stamp ns>": a lockstep sim steps only on
+#: the answer to the state it waits on (a late duplicate is not taken for the next one);
+#: ros2_control's effort controllers ignore the layout
+ANSWER_LABEL = "answers "
 LOCKSTEP_DEAD = 2.0  # s: a lockstep sim silent this long is reported stale (WARN)
 WATCHDOG_PERIOD = 0.02  # s
 PERIOD_SAMPLES = 50  # state periods measured before the stability check uses them
@@ -150,6 +154,8 @@ class ControllerNode(Node):
         self.create_timer(WATCHDOG_PERIOD, self._watchdog, clock=steady)
         self.create_timer(1.0, self._publish_diagnostics, clock=steady)
         self._cmd = Float64MultiArray()
+        self._answer = MultiArrayDimension(label="", size=n, stride=n)
+        self._cmd.layout.dim = [self._answer]
         self._safe_cmd = Float64MultiArray()
         self._safe_cmd.layout.dim = [MultiArrayDimension(label=SAFE_LABEL, size=n, stride=n)]
         self._ref_msg = JointState(name=self.joint_names)
@@ -284,8 +290,10 @@ class ControllerNode(Node):
             # so the log names the NaN and a reset never holds one.
             if self._t_prev is not None and t == self._t_prev:
                 # the same state again: a lockstep sim re-offering the state it waits on (it
-                # saw our safe command, or our answer is late); answered already, so only noted
+                # saw our safe command, or our answer is late or was lost before matching):
+                # the same answer again, which names that state, so it is never taken twice
                 self._note_reoffer()
+                self._cmd_pub.publish(self._cmd)
                 return
             if self.reference is None:
                 check_state(q, v)
@@ -328,6 +336,8 @@ class ControllerNode(Node):
                 if self._period() > self._built.period * 1.01:
                     self._rebuild_at(q, f"the measured period {self._period() * 1e3:.3g} ms")
         self._cmd.data = tau[self._out].tolist()
+        stamp = msg.header.stamp
+        self._answer.label = f"{ANSWER_LABEL}{stamp.sec * 1_000_000_000 + stamp.nanosec}"
         t_pub = time.perf_counter()
         self._cmd_pub.publish(self._cmd)
         t1 = time.perf_counter()
@@ -364,8 +374,9 @@ class ControllerNode(Node):
                                f"(lockstep pause): the run goes on")
 
     def _note_reoffer(self) -> None:
-        """A re-offered state: the plant is a lockstep sim waiting for its answer."""
+        """A re-offered state: the plant is a lockstep sim, alive and waiting for its answer."""
         self.stats["reoffers"] += 1
+        self._last_valid_wall = time.perf_counter()
         if not self.lockstep:
             self.lockstep = True
             self.get_logger().info("the sim re-offered a state: lockstep plant, pauses are not "

@@ -32,6 +32,7 @@ from sim_bridge.world import CommandError, World, WorldConfig, loadable_urdf
 
 THROTTLE = 1.0
 SAFE_LABEL = "safe_command"  # motion_controller's watchdog command (layout.dim[0].label)
+ANSWER_LABEL = "answers "  # motion_controller's answers name their state: "answers <stamp ns>"
 STARTUP_REOFFER = 0.5  # s: lockstep, until a first command, the state is offered this often
 
 
@@ -142,6 +143,7 @@ class SimNode(Node):
         self._timed_out = False
         self.rejected = 0
         self.reoffers = 0  # lockstep: states offered again (a watchdog's safe command, a timeout)
+        self.late_answers = 0  # lockstep: answers to a state already stepped past, ignored
         self.late_steps = 0  # realtime: periods stepped late, caught up with the held command
         self.missed = 0  # realtime: steps taken before the answer to the previous state came
         self.steps_published = 0
@@ -223,14 +225,19 @@ class SimNode(Node):
             self._command(msg)
 
     def _command(self, msg: Float64MultiArray) -> None:
-        if self.mode == "lockstep" and msg.layout.dim and \
-                msg.layout.dim[0].label == SAFE_LABEL:
-            # the controller's watchdog: it has not seen our state. The plant waits (it is
-            # paused, not moving): offer the state again instead of stepping on zero torque.
-            if self._awaiting_since is not None:
-                self.reoffers += 1
-                self._publish_state(reoffer=True)
-            return
+        if self.mode == "lockstep" and msg.layout.dim:
+            label = msg.layout.dim[0].label
+            if label == SAFE_LABEL:
+                # the controller's watchdog: it has not seen our state. The plant waits (it is
+                # paused, not moving): offer the state again instead of stepping on zero torque.
+                if self._awaiting_since is not None:
+                    self.reoffers += 1
+                    self._publish_state(reoffer=True)
+                return
+            if label.startswith(ANSWER_LABEL) and label[len(ANSWER_LABEL):] != str(
+                    self.world.time_ns):
+                self.late_answers += 1  # answers a state already stepped past: not ours now
+                return
         try:
             tau = self.world.check_command(msg.data)
         except CommandError as exc:
@@ -299,7 +306,7 @@ class SimNode(Node):
 
         kv = {"mode": self.mode, "sim_time": f"{self.world.time:.3f}",
               "steps": str(self.world.steps), "commands_rejected": str(self.rejected),
-              "reoffers": str(self.reoffers),
+              "reoffers": str(self.reoffers), "late_answers": str(self.late_answers),
               "missed_periods": str(self.missed), "late_steps": str(self.late_steps),
               "latency_us_median": pct(50), "latency_us_p99": pct(99)}
         return DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: simulator",

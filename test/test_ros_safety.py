@@ -4,7 +4,6 @@ trips and holds, lockstep pauses under load never trip the watchdog or drop the 
 from __future__ import annotations
 
 import signal
-import time
 
 import numpy as np
 import pytest
@@ -99,11 +98,18 @@ def test_starting_and_stopping_recorders_during_a_lockstep_run_never_drops_it(de
     goal = Q0 + np.array([0.3, -0.2, 0.3, 0.3, -0.3, 0.3, 0.5])
     waypoints = [Q0 + (goal - Q0) * f for f in (0.25, 0.5, 0.75, 1.0)]
     t0 = s.send(waypoints, [8.0, 16.0, 24.0, 30.0])
+    node = s.probe.node
+    readers = node.count_subscribers("/joint_states")
     for i in range(6):
         rec = Proc("record", ["-o", str(tmp_path / f"bag{i}"), "/joint_states"], s.domain,
                    tmp_path)
-        time.sleep(1.0)
+        # once it has joined the graph (its DDS discovery is what stalls the others)
+        s.probe.wait_for(lambda r=readers: node.count_subscribers("/joint_states") > r, 30,
+                         f"recorder {i} to subscribe")
+        s.probe.spin_for(0.5)
         assert rec.stop(signal.SIGINT) == 0, rec.output()
+        s.probe.wait_for(lambda r=readers: node.count_subscribers("/joint_states") == r, 30,
+                         f"recorder {i} to leave")
     s.wait_sim_time(t0 + 31.0, timeout=120)
     np.testing.assert_allclose(s.q(), goal, atol=2e-3)
     ctl, sim = s.procs[1].output(), s.procs[0].output()

@@ -73,7 +73,7 @@ def test_with_only_the_law_named_every_joint_law_holds_a_move_on_every_arm(robot
 
 
 @pytest.mark.parametrize("law", TASK_LAWS)
-@pytest.mark.parametrize("robot", ["iiwa", "xarm6"])
+@pytest.mark.parametrize("robot", sorted(START))
 def test_with_only_the_law_named_every_task_law_regulates_a_pose_step(robot, law):
     m = MODELS[robot]
     q0 = np.array(START[robot])

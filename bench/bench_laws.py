@@ -81,12 +81,9 @@ def main() -> None:
 class _NoGuard:
     """The divergence guard's interface doing nothing: the step without the guard."""
 
-    needs_start = False
+    started = True
 
-    def observe_velocity(self, v_list):
-        return False
-
-    def observe_step(self, saturated, dt):
+    def observe(self, v_list, saturated, dt):
         return False
 
 

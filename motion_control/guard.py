@@ -46,6 +46,19 @@ class DivergenceGuard:
         self._steps = 0
         self._saturated = 0
         self._error_start: float | None = None
+        self.started = False  # the error at the first window's start is known (``start``)
+
+    def observe(self, v_list: list[float], saturated: bool, dt: float) -> bool:
+        """One step: rule 1 on the state's q̇ (a list), and the window's count; True when a
+        window closes (call ``close_window`` then). The per-step cost: one call, two builtins
+        on a list of n floats, three additions (bench/bench_laws.py measures it)."""
+        free = self._free
+        if max(v_list) > free or min(v_list) < -free:
+            self.observe_velocity(v_list)
+        self._steps += 1
+        self._saturated += saturated
+        self._t += dt
+        return self._t >= WINDOW
 
     def observe_velocity(self, v_list: list[float]) -> bool:
         """Rule 1 for the state's q̇ as a list; True when it trips."""
@@ -60,21 +73,11 @@ class DivergenceGuard:
             return True
         return False
 
-    @property
-    def needs_start(self) -> bool:
-        """True until the error at the first window's start is known (``start``)."""
-        return self._error_start is None
-
     def start(self, error_norm: float) -> None:
         """The error when the judgement starts (the first step after ``reset``)."""
         self._error_start = error_norm
+        self.started = True
 
-    def observe_step(self, saturated: bool, dt: float) -> bool:
-        """Count one step; True when a window closes (call ``close_window`` then)."""
-        self._steps += 1
-        self._saturated += saturated
-        self._t += dt
-        return self._t >= WINDOW
 
     def close_window(self, error_norm: float) -> bool:
         """Rule 2 at a window's end; True when it trips."""

@@ -69,18 +69,17 @@ class ControlLoop:
         self.steps += 1
         free = self._free
         guard = self.guard
-        guard.observe_velocity(v.tolist())
-        if guard.needs_start:
+        if not guard.started:
             guard.start(self._error_norm(q, q_d))
         if max(values) <= free and min(values) >= -free:
-            if guard.observe_step(False, dt):
+            if guard.observe(v.tolist(), False, dt):
                 self._close_window(q, q_d)
             return tau.copy()
         out = np.maximum(tau, self.lower)
         np.minimum(out, self.upper, out=out)
         saturated = bool((out != tau).any())
         self.saturations += saturated
-        if guard.observe_step(saturated, dt):
+        if guard.observe(v.tolist(), saturated, dt):
             self._close_window(q, q_d)
         return out
 

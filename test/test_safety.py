@@ -233,12 +233,16 @@ def test_the_guard_window_rule_trips_on_saturation_without_progress():
     g.start(0.5)
     steps = int(round(WINDOW / H))
     for _ in range(steps - 1):
-        assert not g.observe_step(True, H)
-    assert g.observe_step(True, H)
+        assert not g.observe([0.0, 0.0], True, H)
+    assert g.observe([0.0, 0.0], True, H)
     assert g.close_window(0.5)  # saturated all along, error not falling
     assert "did not fall" in g.reason
     g.reset()
     g.start(0.5)
     for _ in range(steps):
-        g.observe_step(True, H)
-    assert not g.close_window(0.4)  # falling: a hard move, not a run-away
+        g.observe([0.0, 0.0], True, H)
+    assert not g.close_window(0.4)
+    g.reset()
+    assert not g.observe([9.9, -9.9], False, H) and g.reason is None  # below the limit
+    g.observe([0.0, -10.5], False, H)
+    assert "joint index 1 moves at -10.5 rad/s" in g.reason  # falling: a hard move, not a run-away

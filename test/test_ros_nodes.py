@@ -724,7 +724,8 @@ def test_robot_description_alone_brings_up_sim_and_controller_on_that_arm(tmp_pa
             assert res.successful, (law, res.reason)
             q_switch = np.array(states[-1].position)
             n0 = len(states)
-            probe.wait_for(lambda n=n0: len(states) > n + 1500, 30, f"1.5 s under {law}")
+            # 3 s: the derived PD gains leave some coupled modes lightly damped (test_safety)
+            probe.wait_for(lambda n=n0: len(states) > n + 3000, 60, f"3 s under {law}")
             q = np.array(states[-1].position)
             rest = 0.1 if law == "pid" else 0.05  # pid's slow integral still settling
             assert np.abs(np.array(states[-1].velocity)).max() < rest, law

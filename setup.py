@@ -26,6 +26,7 @@ setup(
             "controller = motion_control.node:main",
             "sim = sim_bridge.node:main",
             "send_trajectory = motion_control.cli.send_trajectory:main",
+            "task_to_joint = motion_control.cli.task_to_joint:main",
             "sim_and_controller = motion_control.cli.sim_and_controller:main",
             "record = motion_control.cli.record:main",
             "replay = motion_control.cli.replay:main",

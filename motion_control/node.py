@@ -31,11 +31,12 @@ from motion_control.messages import (
     task_points,
     trajectory_points,
 )
+from motion_control.method1 import Method1
 from motion_control.model import RobotModel
 from motion_control.robots import BUILTIN_ROBOTS
 from motion_control.ros_run import Throttle
-from motion_control.task_trajectory import TaskReference
-from motion_control.trajectory import Reference
+from motion_control.task_trajectory import TaskReference, TaskTrajectory
+from motion_control.trajectory import Point, Reference
 
 THROTTLE = 1.0  # s between repeats of one log line about bad input
 #: the label of the watchdog's safe command (layout.dim[0].label): a realtime sim or a driver
@@ -48,6 +49,8 @@ ANSWER_LABEL = "answers "
 LOCKSTEP_DEAD = 2.0  # s: a lockstep sim silent this long is reported stale (WARN)
 WATCHDOG_PERIOD = 0.02  # s
 PERIOD_SAMPLES = 50  # state periods measured before the stability check uses them
+METHOD1_PERIOD = 0.005  # s between the joint samples of a Method 1 conversion (quintic between)
+METHOD1_POSTURE_RATE = 1.0  # 1/s: Method 1's null-space pull towards the posture (7-DoF)
 MAX_DT = 0.1  # s; a longer gap between states does not feed the integrator
 TASK_AXES = ["x", "y", "z", "rx", "ry", "rz"]  # names of ~/task_error's six entries
 
@@ -110,6 +113,7 @@ class ControllerNode(Node):
         self._hold_kd: np.ndarray | None = None
         self.lockstep = False  # set once the plant shows it waits for us (a re-offered state)
         self._stale_logged = False
+        self._reach: dict[int, tuple[np.ndarray, float]] = {}
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         n = self.model.n
@@ -456,14 +460,37 @@ class ControllerNode(Node):
             f"{traj.fields} segments, until t = {traj.end_time:.3f} s")
 
     def _task_input_refused(self, kind: str) -> str | None:
-        """Why a task-space input cannot be taken now, or None."""
+        """Why a task-space input cannot be taken now, or None. Under a task law it is followed
+        by the law (Method 2), under a joint law through inverse kinematics (Method 1)."""
         if self.reference is None:
             return "no /joint_states received yet"
-        if self.loop.law.space != "task":
-            return (f"a {kind} while the joint-space law {self.loop.law.name} runs; set "
-                    f"controller to a task law (task_pd_gravity, task_inverse_dynamics, "
-                    f"se3_inverse_dynamics) first")
         return None
+
+    @property
+    def _method1(self) -> bool:
+        return self.loop.law.space != "task"
+
+    def _start_method1(self, points, start: float, now: float):
+        """Method 1: the task trajectory through inverse kinematics into the joint reference.
+        It starts where the joint reference will be at max(now, start), converted whole (or
+        refused whole) before anything moves."""
+        t0 = max(now, start)
+        q, v, a = self.reference.sample(t0)
+        task = self._built.task
+        conv = Method1(self.model, task.frame, METHOD1_POSTURE_RATE, task.posture)
+        J = conv.jacobian(q)
+        pin.forwardKinematics(self.model.model, conv.d, q, v, np.zeros(self.model.n))
+        drift = pin.getFrameClassicalAcceleration(self.model.model, conv.d, conv.fid,
+                                                  pin.LOCAL_WORLD_ALIGNED).vector
+        current = (self.model.frame_placement(q, task.frame), J @ v, J @ a + drift)
+        traj = TaskTrajectory(points, start, now, current)
+        samples = conv.convert(traj.sample, t0, traj.end_time, METHOD1_PERIOD, q,
+                               rates=self._built.method1_rates)
+        joint_points = [Point(samples.q[k], samples.v[k], samples.a[k], samples.t[k] - t0)
+                        for k in range(1, len(samples.t))]
+        if joint_points:
+            self.reference.start(self.model.joint_names, joint_points, t0, now)
+        return traj, len(samples.t)
 
     def _on_task_trajectory(self, msg: MultiDOFJointTrajectory) -> None:
         why = self._task_input_refused("task trajectory")
@@ -475,11 +502,19 @@ class ControllerNode(Node):
         start = now if stamp == 0.0 else stamp
         try:
             check_frame_id(msg.header.frame_id, self.model.base_frame)
-            points = task_points(msg, self.loop.law.task.frame)
+            points = task_points(msg, self._built.task.frame)
             self._check_reachable(_poses(points))
-            if self.tripped is not None:
-                self.task_reference.hold_at(self._pose(self._q_last))
-            traj = self.task_reference.start(points, start, now)
+            if self._method1:
+                if self.tripped is not None:
+                    self.reference.hold_at(self._q_last)
+                traj, k = self._start_method1(points, start, now)
+                how = (f"Method 1 under {self.loop.law.name}: {k} joint samples, "
+                       f"{self._built.method1_rates} rates")
+            else:
+                if self.tripped is not None:
+                    self.task_reference.hold_at(self._pose(self._q_last))
+                traj = self.task_reference.start(points, start, now)
+                how = f"Method 2: {self.loop.law.name}"
         except MotionControlError as exc:
             self._reject_trajectory(str(exc))
             return
@@ -487,7 +522,7 @@ class ControllerNode(Node):
         if self.tripped is not None:
             self._clear_trip("a new task trajectory", hold=False)
         self.get_logger().info(f"task trajectory accepted: {len(msg.points)} poses "
-                               f"({traj.fields}) until t = {traj.end_time:.3f} s")
+                               f"({traj.fields}) until t = {traj.end_time:.3f} s ({how})")
 
     def _on_target_pose(self, msg: PoseStamped) -> None:
         why = self._task_input_refused("target pose")
@@ -495,7 +530,7 @@ class ControllerNode(Node):
             try:
                 check_frame_id(msg.header.frame_id, self.model.base_frame)
                 T = pose_to_se3(msg.pose, "target pose")
-                self._check_reachable([T])
+                q_target = self._check_reachable([T])
             except MotionControlError as exc:
                 why = str(exc)
         if why:
@@ -504,19 +539,24 @@ class ControllerNode(Node):
             return
         if self.tripped is not None:
             self._clear_trip("a new target")
-        self.task_reference.hold_at(T)
+        if self._method1:  # regulation in joint space to the IK solution (Method 1)
+            self.reference.hold_at(q_target)
+        else:
+            self.task_reference.hold_at(T)
         self.stats["targets"] += 1
         self.get_logger().info(f"target pose accepted: p = "
-                               f"{np.round(T.translation, 4).tolist()}")
+                               f"{np.round(T.translation, 4).tolist()}"
+                               + (f" (Method 1: q_d = {np.round(q_target[self._out], 4).tolist()})"
+                                  if self._method1 else ""))
 
-    def _check_reachable(self, poses) -> None:
+    def _check_reachable(self, poses) -> np.ndarray:
         """MotionControlError unless every pose (pin.SE3) is within the arm's reach and has an
-        inverse-kinematics solution inside the joint limits (warm-started pose to pose)."""
-        law = self.loop.law
-        fid = law.fid
-        if not hasattr(self, "_reach"):
-            self._reach = ik.reach(self.model.model, fid)
-        center, radius = self._reach
+        inverse-kinematics solution inside the joint limits (warm-started pose to pose); the
+        solution for the last pose (n,)."""
+        fid = self.model.frame_id(self._built.task.frame)
+        if fid not in self._reach:  # per task frame (task_frame may change)
+            self._reach[fid] = ik.reach(self.model.model, fid)
+        center, radius = self._reach[fid]
         q = self._q_last
         for i, T in enumerate(poses):
             where = "target" if len(poses) == 1 else f"pose {i}"
@@ -532,6 +572,7 @@ class ControllerNode(Node):
                     f"configuration found misses it by {res.position_error:.3g} m and "
                     f"{res.rotation_error:.3g} rad")
             q = res.q
+        return q
 
     def _reject_trajectory(self, why: str) -> None:
         self.stats["trajectories_rejected"] += 1

@@ -58,6 +58,9 @@ DEFAULTS: dict[str, Any] = {
     "task.posture": [],  # []: the configuration the task law starts from
     "task.damping": 0.05,
     "task.manipulability_threshold": 0.01,
+    # Method 1 (a task input under a joint law): q̇_d, q̈_d from J⁺ ("analytic") or from
+    # differences of the q_d samples ("numerical")
+    "task.method1_rates": "analytic",
     # the sampled-loop check: gains times this must still be stable (0: no check)
     "stability_margin": 2.0,
     "loop_period": 0.001,  # s, assumed until states flow; then the measured period if larger
@@ -95,6 +98,8 @@ class Built:
     derived: set[str]
     q: np.ndarray
     period: float
+    task: TaskConfig
+    method1_rates: str = "analytic"
 
     def describe(self) -> str:
         """One line: the law and the gains in force, and where derived ones came from."""
@@ -252,7 +257,11 @@ def build(model: RobotModel, values: Mapping[str, Any], q: np.ndarray | None = N
     if margin and check:
         for loop in law_loops(law, q, derived):
             check_loop(loop, period, margin, name)
-    return Built(law, limit, v["stale_command"], derived, q.copy(), period)
+    rates = v["task.method1_rates"]
+    if rates not in ("analytic", "numerical"):
+        raise SettingsError(f"task.method1_rates must be 'analytic' or 'numerical', got "
+                            f"{rates!r}")
+    return Built(law, limit, v["stale_command"], derived, q.copy(), period, task, rates)
 
 
 def task_config(model: RobotModel, v: Mapping[str, Any], name: str,

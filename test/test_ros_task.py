@@ -164,16 +164,12 @@ def test_bad_task_input_is_refused_with_reasons_and_the_arm_holds(task_system):
     s.wait_sim_time(t + 0.5)
     assert np.linalg.norm(s.pose()[:3, 3] - T0[:3, 3]) < 1e-4  # nothing was half-applied
     assert all(p.alive() for p in s.procs) and s.non_finite_commands == 0
-    # a joint trajectory while a task law runs is refused; task input under a joint law too
+    # a joint trajectory while a task law runs is refused (under a joint law task input is
+    # followed by Method 1: test_method1_under_joint_laws_through_ros)
     s.traj_pub.publish(s_joint_trajectory())
     s.probe.spin_for(0.3)
     results = s.set_params(task_frame="no_such_link")
     assert not results[0].successful and "no_such_link" in results[0].reason
-    assert s.set_params(controller="inverse_dynamics")[0].successful
-    s.probe.spin_for(0.2)
-    s.target_pub.publish(pose_msg(far))
-    s.task_traj_pub.publish(task_trajectory([far], [1.0]))
-    s.probe.spin_for(0.3)
     t = s.sim_time()
     s.wait_sim_time(t + 0.3)
     assert np.linalg.norm(s.pose()[:3, 3] - T0[:3, 3]) < 1e-3
@@ -181,8 +177,7 @@ def test_bad_task_input_is_refused_with_reasons_and_the_arm_holds(task_system):
     for why in ("is not finite", "has norm 3", "'map' is not the model's base "
                 "frame", "must be exactly ['lbr_iiwa_link_7']", "strictly increasing",
                 "has no points", "non-finite value", "0 or 1 of the others",
-                "a joint trajectory while the task-space law",
-                "while the joint-space law inverse_dynamics runs"):
+                "a joint trajectory while the task-space law"):
         assert why in ctl, why
 
 
@@ -221,3 +216,63 @@ def test_an_unreachable_target_is_refused_with_the_reason_and_a_reachable_one_is
                     < 1e-9, "target pose")
     s.wait_sim_time(s.sim_time() + 2.0)
     assert np.linalg.norm(s.pose()[:3, 3] - target[:3, 3]) < 1e-4
+
+
+def pybullet_pose(q: np.ndarray) -> np.ndarray:
+    """The task frame's pose as pybullet's own forward kinematics sees it at q (4, 4)."""
+    import pybullet as p
+
+    from motion_control.robots import builtin_urdf_path
+    from sim_bridge.world import World, WorldConfig
+
+    with World(WorldConfig(str(builtin_urdf_path("iiwa")), joints=JOINTS,
+                           initial_positions=list(q))) as w:
+        link = w.link_index[FRAME]
+        pos, quat = p.getLinkState(w.body, link, computeForwardKinematics=True,
+                                   physicsClientId=w.client)[4:6]
+    T = np.eye(4)
+    T[:3, :3] = np.array(p.getMatrixFromQuaternion(quat)).reshape(3, 3)
+    T[:3, 3] = pos
+    return T
+
+
+def test_method1_under_joint_laws_through_ros(task_system):
+    """Task input under a joint law goes through inverse kinematics (Method 1): a target under
+    pd_plus is reached as pybullet's own FK sees it; a task trajectory under inverse_dynamics
+    is followed; one that needs a joint beyond its limit is refused with the reason."""
+    s = task_system
+    s.wait_sim_time(0.2)
+    assert s.set_params(controller="pd_plus")[0].successful
+    s.probe.wait_for(lambda: s.latest_diag().get("law") == "pd_plus", 10, "pd_plus in force")
+    T0 = s.pose()
+    target = (pin.SE3(T0) * pin.SE3(pin.exp3(np.array([0.0, 0.2, 0.0])),
+                                    np.array([0.05, 0.0, -0.05]))).homogeneous
+    ctl = s.procs[1]
+    for _ in range(10):  # until the controller has it (the first publish may precede matching)
+        s.target_pub.publish(pose_msg(target))
+        s.probe.spin_for(0.3)
+        if "target pose accepted" in ctl.output():
+            break
+    assert "(Method 1: q_d = " in ctl.output()
+    s.wait_sim_time(s.sim_time() + 3.0)
+    T = pybullet_pose(s.q())
+    assert np.linalg.norm(T[:3, 3] - target[:3, 3]) < 1e-3
+    assert np.linalg.norm(pin.log3(T[:3, :3].T @ target[:3, :3])) < 1e-2
+    # a task trajectory back, under inverse_dynamics
+    assert s.set_params(controller="inverse_dynamics")[0].successful
+    msg = task_trajectory([T0], [1.5])
+    n = ctl.output().count("task trajectory accepted")
+    for _ in range(10):
+        s.task_traj_pub.publish(msg)
+        s.probe.spin_for(0.3)
+        if ctl.output().count("task trajectory accepted") > n:
+            break
+    assert "(Method 1 under inverse_dynamics" in ctl.output()
+    s.wait_sim_time(s.sim_time() + 2.0)
+    assert np.linalg.norm(pybullet_pose(s.q())[:3, 3] - T0[:3, 3]) < 1e-4
+    # out of reach (1.14 m from the first joint; the arm reaches 1.10 m): refused whole
+    beyond = T0.copy()
+    beyond[:3, 3] = [0.0, 0.0, 1.30]
+    s.task_traj_pub.publish(task_trajectory([beyond], [1.0]))
+    s.probe.wait_for(lambda: "outside the workspace" in ctl.output()
+                     or "cannot be reached" in ctl.output(), 10, "the refusal")

@@ -22,27 +22,10 @@ from motion_control.method1 import Method1
 from motion_control.model import RobotModel
 from motion_control.task_trajectory import TaskPoint, TaskTrajectory
 from motion_control.trajectory import Point, Reference
+from sim_bridge.closed_loop import task_circle
 
 FRAME = "lbr_iiwa_link_7"
 Q0 = np.array([0.0, 0.5, 0.0, -1.0, 0.0, 0.8, 0.0])
-
-
-def circle(T0: pin.SE3, radius=0.05, duration=2.0):
-    """One lap of a circle at rest at both ends: (T_d, 𝒱_d, 𝒱̇_d) by the chain rule."""
-    R0, p0 = T0.rotation, T0.translation
-
-    def sample(t):
-        x = min(max(t / duration, 0.0), 1.0)
-        s = 2 * np.pi * (10 * x**3 - 15 * x**4 + 6 * x**5)
-        sd = 2 * np.pi * (30 * x**2 - 60 * x**3 + 30 * x**4) / duration
-        sdd = 2 * np.pi * (60 * x - 180 * x**2 + 120 * x**3) / duration**2
-        p = p0 + radius * np.array([np.cos(s) - 1, np.sin(s), 0.0])
-        v = radius * np.array([-np.sin(s), np.cos(s), 0.0]) * sd
-        a = radius * np.array([-np.cos(s) * sd**2 - np.sin(s) * sdd,
-                               -np.sin(s) * sd**2 + np.cos(s) * sdd, 0.0])
-        return pin.SE3(R0, p), np.concatenate((v, np.zeros(3))), np.concatenate((a, np.zeros(3)))
-
-    return sample
 
 
 def per_call_us(fn, args, rounds=5) -> float:
@@ -58,7 +41,7 @@ def per_call_us(fn, args, rounds=5) -> float:
 def main() -> None:
     model = RobotModel.from_builtin("iiwa")
     m, d = model.model, model.data
-    sample = circle(model.frame_placement(Q0, FRAME))
+    sample = task_circle(model.frame_placement(Q0, FRAME))
     conv = Method1(model, FRAME)
     rnea = per_call_us(lambda q: pin.rnea(m, d, q, Q0 * 0, Q0 * 0), [(Q0,)] * 2000)
     print(f"iiwa, bare pin.rnea {rnea:.2f} µs")

@@ -25,6 +25,7 @@ import numpy as np
 import pinocchio as pin
 
 from motion_control.errors import MotionControlError
+from motion_control.task_space import manipulability_damping
 
 LWA = pin.LOCAL_WORLD_ALIGNED
 TOLERANCE = 1e-10  # m and rad: the FK residual every sample must reach
@@ -67,7 +68,8 @@ class Method1:
     """
 
     def __init__(self, model, frame: str, nullspace_kp: float | np.ndarray = 1.0,
-                 posture: np.ndarray | None = None) -> None:
+                 posture: np.ndarray | None = None, damping: float = 0.05,
+                 manipulability_threshold: float = 0.01) -> None:
         self.model = model
         self.m = model.model
         self.d = self.m.createData()
@@ -77,6 +79,7 @@ class Method1:
         self.redundant = model.n > 6
         self.kn = np.broadcast_to(np.asarray(nullspace_kp, dtype=float), (model.n,)).copy()
         self.posture = None if posture is None else np.asarray(posture, dtype=float).copy()
+        self.damping, self.threshold = damping, manipulability_threshold
 
     def __repr__(self) -> str:
         return (f"Method1({self.model.name}, frame {self.frame}, "
@@ -87,10 +90,17 @@ class Method1:
         """J(q) (6, n), base-aligned."""
         return pin.computeFrameJacobian(self.m, self.d, q, self.fid, LWA)
 
-    @staticmethod
-    def pinv(J: np.ndarray) -> np.ndarray:
-        """J⁺ = Jᵀ(J Jᵀ)⁻¹ (n, 6): J⁻¹ on a 6-DoF arm, the minimum-norm inverse on 7."""
-        return np.linalg.solve(J @ J.T, J).T
+    def pinv(self, J: np.ndarray) -> np.ndarray:
+        """J⁺ = Jᵀ(J Jᵀ + λ² I)⁻¹ (n, 6): J⁻¹ on a 6-DoF arm, the minimum-norm inverse on 7,
+        with λ = 0 while the manipulability w = √det(J Jᵀ) is above the threshold w₀ and
+        λ² = λ_max² (1 − w/w₀)² below it, as the task laws (bounded rates near a singularity;
+        FK(q_d) = T_d is still demanded of every sample, so a path through one is refused)."""
+        JJt = J @ J.T
+        w = float(np.sqrt(max(np.linalg.det(JJt), 0.0)))
+        lam2 = manipulability_damping(w, self.threshold, self.damping)
+        if lam2 > 0.0:
+            JJt = JJt + lam2 * np.eye(JJt.shape[0])
+        return np.linalg.solve(JJt, J).T
 
     def rates(self, q: np.ndarray, V: np.ndarray) -> np.ndarray:
         """q̇ = J⁺ 𝒱 + N K_n (q₀ − q) (n,)."""

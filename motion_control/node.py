@@ -477,7 +477,8 @@ class ControllerNode(Node):
         t0 = max(now, start)
         q, v, a = self.reference.sample(t0)
         task = self._built.task
-        conv = Method1(self.model, task.frame, METHOD1_POSTURE_RATE, task.posture)
+        conv = Method1(self.model, task.frame, METHOD1_POSTURE_RATE, task.posture,
+                       task.damping, task.manipulability_threshold)
         J = conv.jacobian(q)
         pin.forwardKinematics(self.model.model, conv.d, q, v, np.zeros(self.model.n))
         drift = pin.getFrameClassicalAcceleration(self.model.model, conv.d, conv.fid,

@@ -76,6 +76,32 @@ def sinusoid(center: np.ndarray, amplitude: np.ndarray, frequency: float) -> Ref
 TaskRefFn = Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]]
 
 
+def task_circle(T0: pin.SE3, radius: float = 0.05, duration: float = 2.0,
+                tilt: float = 0.0) -> TaskRefFn:
+    """One lap of a circle in the base x-y plane from T0, at rest at both ends (quintic time
+    scaling s(t) from 0 to 2π), the orientation rocking ±tilt about the frame's own z axis:
+    p = p₀ + r (cos s − 1, sin s, 0), R = R₀ Exp(tilt sin s e_z); (T_d, 𝒱_d, 𝒱̇_d) exact by
+    the chain rule (base frame, [linear; angular])."""
+    R0, p0 = T0.rotation, T0.translation
+    ez = R0[:, 2]
+
+    def sample(t: float):
+        x = min(max(t / duration, 0.0), 1.0)
+        s = 2 * np.pi * (10 * x**3 - 15 * x**4 + 6 * x**5)
+        sd = 2 * np.pi * (30 * x**2 - 60 * x**3 + 30 * x**4) / duration
+        sdd = 2 * np.pi * (60 * x - 180 * x**2 + 120 * x**3) / duration**2
+        p = p0 + radius * np.array([np.cos(s) - 1, np.sin(s), 0.0])
+        v = radius * np.array([-np.sin(s), np.cos(s), 0.0]) * sd
+        a = radius * np.array([-np.cos(s) * sd**2 - np.sin(s) * sdd,
+                               -np.sin(s) * sd**2 + np.cos(s) * sdd, 0.0])
+        phi, phid = tilt * np.sin(s), tilt * np.cos(s) * sd
+        phidd = tilt * (-np.sin(s) * sd**2 + np.cos(s) * sdd)
+        T = pin.SE3(R0 @ pin.exp3(np.array([0.0, 0.0, phi])), p)
+        return T, np.concatenate((v, ez * phid)), np.concatenate((a, ez * phidd))
+
+    return sample
+
+
 @dataclass
 class TaskRun:
     """A recorded task-space run: t (K,); q, v, tau (K, n); T_d, T (K, 4, 4) desired and

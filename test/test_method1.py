@@ -18,6 +18,7 @@ from motion_control.model import RobotModel
 from motion_control.robots import BUILTIN_ROBOTS, builtin_urdf_path
 from motion_control.task_trajectory import TaskPoint, TaskTrajectory
 from motion_control.trajectory import Point, Reference
+from sim_bridge.closed_loop import task_circle
 from sim_bridge.world import World, WorldConfig
 
 START = {"iiwa": [0.0, 0.5, 0.0, -1.0, 0.0, 0.8, 0.0],
@@ -31,28 +32,9 @@ def frame(robot: str) -> str:
     return BUILTIN_ROBOTS[robot].task_frame
 
 
-def circle(T0: pin.SE3, radius: float = 0.05, duration: float = 2.0, tilt: float = 0.1):
-    """A closed-form task reference: one lap of a circle in the base x-y plane from T0 with a
-    quintic time scaling (at rest at both ends), the orientation rocking ±tilt about the frame's
-    z axis; (T_d, 𝒱_d, 𝒱̇_d) exact by the chain rule."""
-    R0, p0 = T0.rotation, T0.translation
-    ez = R0[:, 2]
-
-    def sample(t: float):
-        x = min(max(t / duration, 0.0), 1.0)
-        s = 2 * np.pi * (10 * x**3 - 15 * x**4 + 6 * x**5)
-        sd = 2 * np.pi * (30 * x**2 - 60 * x**3 + 30 * x**4) / duration
-        sdd = 2 * np.pi * (60 * x - 180 * x**2 + 120 * x**3) / duration**2
-        p = p0 + radius * np.array([np.cos(s) - 1, np.sin(s), 0.0])
-        v = radius * np.array([-np.sin(s), np.cos(s), 0.0]) * sd
-        a = radius * np.array([-np.cos(s) * sd**2 - np.sin(s) * sdd,
-                               -np.sin(s) * sd**2 + np.cos(s) * sdd, 0.0])
-        phi, phid = tilt * np.sin(s), tilt * np.cos(s) * sd
-        phidd = tilt * (-np.sin(s) * sd**2 + np.cos(s) * sdd)
-        T = pin.SE3(R0 @ pin.exp3(np.array([0.0, 0.0, phi])), p)
-        return T, np.concatenate((v, ez * phid)), np.concatenate((a, ez * phidd))
-
-    return sample
+def circle(T0: pin.SE3):
+    """The test reference: a 10 cm circle in 2 s, the orientation rocking ±0.1 rad."""
+    return task_circle(T0, radius=0.05, duration=2.0, tilt=0.1)
 
 
 def drift(conv: Method1, q, v) -> np.ndarray:

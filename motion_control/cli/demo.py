@@ -29,6 +29,7 @@ Q0 = np.array([0.0, 0.5, 0.0, -1.0, 0.0, 0.8, 0.0])
 AMPLITUDE = np.array([0.3, 0.2, 0.3, 0.25, 0.4, 0.4, 0.5])
 FREQUENCY = 0.25  # Hz
 SANE_MAX_ERROR = 0.1  # rad: every law must stay within this on the demo motion
+DEMO_BANDWIDTH = 30.0  # rad/s: natural_frequency, the one gain parameter the demo sets
 
 
 def motion_points(duration: float, step: float = 0.25):
@@ -133,6 +134,10 @@ def run_ros(args) -> int:
                    out / "sim.log"),
              start("motion_control.node", ["--params-file", params,
                                            "-p", f"controller:={LAWS[0]}",
+                                           # one bandwidth for every law (the default 20
+                                           # rad/s leaves PD 0.155 rad under gravity here,
+                                           # beyond SANE_MAX_ERROR; 30 passes the check)
+                                           "-p", f"natural_frequency:={DEMO_BANDWIDTH}",
                                            # the approximate law's model: 20 % light, no C
                                            "-p", "approximate.mass_scale:=0.8",
                                            "-p", "approximate.drop_coriolis:=true"],

@@ -224,7 +224,6 @@ def build(model: RobotModel, values: Mapping[str, Any], q: np.ndarray | None = N
     gains = {k: _given_or_derived(k, v[k], d[k], n, derived) for k in ("kp", "kv", "ki")}
     if use_omega:
         gains["kp"], gains["kv"] = d["kp"], d["kv"]
-    if use_omega:
         derived |= {"kp", "kv"}
     if name not in ("pid", "pid_inverse_dynamics"):
         derived.discard("ki")

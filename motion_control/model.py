@@ -79,6 +79,8 @@ class RobotModel:
             raise ModelError(f"cannot parse the URDF: {exc}") from exc
         movable = [n for n in list(full.names)[1:]
                    if full.joints[full.getJointId(n)].nv > 0]
+        if not movable:
+            raise ModelError(f"the URDF (robot {full.name!r}) has no movable joint to control")
         joints = list(joints) if joints else movable
         if len(set(joints)) != len(joints):
             raise ModelError(f"joints lists a name twice: {joints}")

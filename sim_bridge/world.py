@@ -79,6 +79,8 @@ class World:
             if info[2] in (p.JOINT_REVOLUTE, p.JOINT_PRISMATIC):
                 movable.append(name)
         self.link_index = index
+        if not movable:
+            raise ValueError(f"{cfg.urdf_path} has no movable (revolute or prismatic) joint")
         self.joint_names = list(cfg.joints) or movable
         unknown = [j for j in self.joint_names if j not in movable]
         if unknown:

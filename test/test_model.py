@@ -122,6 +122,8 @@ def test_payload_mismatch_equals_the_plant_payload(iiwa):
         ({"robot": "iiwa", "joints": ["lbr_iiwa_joint_1", "lbr_iiwa_joint_1"]}, "twice"),
         ({"urdf_path": "/nonexistent/robot.urdf"}, "does not exist"),
         ({"robot_description": "<robot name='x'><link"}, "cannot parse the URDF"),
+        ({"robot_description": "<robot name='x'><link name='a'/></robot>"},
+         "has no movable joint"),
         ({}, "no model given"),
     ],
 )
@@ -211,3 +213,14 @@ def test_xarm6_impossible_urdf_inertias_are_zeroed_like_pybullet():
     model = RobotModel.from_builtin("xarm6")
     assert model.zeroed_inertias == ["joint2", "joint3"]
     assert RobotModel.from_builtin("iiwa").zeroed_inertias == []
+
+
+def test_the_sim_refuses_a_urdf_with_no_joint_to_control(tmp_path):
+    from sim_bridge.world import World, WorldConfig, loadable_urdf
+
+    text, missing = loadable_urdf("<robot name='x'><link name='a'/></robot>")
+    assert missing == []
+    path = tmp_path / "x.urdf"
+    path.write_text(text)
+    with pytest.raises(ValueError, match="no movable"):
+        World(WorldConfig(str(path)))

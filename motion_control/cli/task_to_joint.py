@@ -93,6 +93,9 @@ def main(argv: list[str] | None = None) -> int:
     except (MotionControlError, ValueError) as exc:
         print(f"task_to_joint: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # Ctrl-C mid-conversion: nothing written, no traceback
+        print("task_to_joint: interrupted, nothing written", file=sys.stderr)
+        return 130
     text = yaml.safe_dump(out, sort_keys=False)
     if args.output:
         Path(args.output).write_text(text)

@@ -1,7 +1,7 @@
 """The divergence guard: tells a run-away from a hard but normal move. No rclpy.
 
 Rule (both in plant time, so lockstep runs are deterministic):
-1. speed: some joint faster than VELOCITY_FRACTION of its URDF velocity limit;
+1. speed: some joint faster than its URDF velocity limit;
 2. no progress: over a window of WINDOW seconds, the command was clamped in at least
    SATURATED_SHARE of the steps and the error norm (joint ‖q_d − q‖, or the task law's ‖e‖)
    at the window's end is not below its value at the window's start.
@@ -15,7 +15,6 @@ import math
 
 import numpy as np
 
-VELOCITY_FRACTION = 1.0
 WINDOW = 0.1  # s
 SATURATED_SHARE = 0.9
 
@@ -28,14 +27,14 @@ class DivergenceGuard:
 
     def __init__(self, velocity_limit: np.ndarray) -> None:
         lim = np.asarray(velocity_limit, dtype=float)
-        lim = np.where((lim > 0) & np.isfinite(lim), lim * VELOCITY_FRACTION, np.inf)
+        lim = np.where((lim > 0) & np.isfinite(lim), lim, np.inf)
         self.limit = lim
         self._free = float(lim.min())  # |q̇_i| below every joint's limit: nothing to check
         self.reason: str | None = None
         self.reset()
 
     def __repr__(self) -> str:
-        return (f"DivergenceGuard(velocity <= {VELOCITY_FRACTION:g} x URDF limit, window "
+        return (f"DivergenceGuard(velocity <= the URDF limits, window "
                 f"{WINDOW:g} s, saturated share {SATURATED_SHARE:g}, "
                 f"{'tripped: ' + self.reason if self.reason else 'armed'})")
 
@@ -54,30 +53,24 @@ class DivergenceGuard:
         on a list of n floats, three additions (bench/bench_laws.py measures it)."""
         free = self._free
         if max(v_list) > free or min(v_list) < -free:
-            self.observe_velocity(v_list)
+            self._check_speed(v_list)
         self._steps += 1
         self._saturated += saturated
         self._t += dt
         return self._t >= WINDOW
 
-    def observe_velocity(self, v_list: list[float]) -> bool:
-        """Rule 1 for the state's q̇ as a list; True when it trips."""
-        if max(v_list) <= self._free and min(v_list) >= -self._free:
-            return False
+    def _check_speed(self, v_list: list[float]) -> None:
+        """Rule 1, per joint, once some |q̇_i| passed the smallest limit."""
         over = np.flatnonzero(np.abs(np.asarray(v_list)) > self.limit)
         if over.size:
             i = int(over[0])
-            self.reason = (f"joint index {i} moves at {v_list[i]:.3g} rad/s, beyond "
-                           f"{VELOCITY_FRACTION:g} of its URDF velocity limit "
-                           f"({self.limit[i] / VELOCITY_FRACTION:.3g} rad/s)")
-            return True
-        return False
+            self.reason = (f"joint index {i} moves at {v_list[i]:.3g} rad/s, beyond its URDF "
+                           f"velocity limit ({self.limit[i]:.3g} rad/s)")
 
     def start(self, error_norm: float) -> None:
         """The error when the judgement starts (the first step after ``reset``)."""
         self._error_start = error_norm
         self.started = True
-
 
     def close_window(self, error_norm: float) -> bool:
         """Rule 2 at a window's end; True when it trips."""

@@ -35,7 +35,12 @@ from motion_control.method1 import Method1
 from motion_control.model import RobotModel
 from motion_control.robots import BUILTIN_ROBOTS
 from motion_control.ros_run import Throttle
-from motion_control.task_trajectory import TaskReference, TaskTrajectory
+from motion_control.task_trajectory import (
+    TaskReference,
+    TaskTrajectory,
+    unit_quaternion_matrix,
+    validate_task_points,
+)
 from motion_control.trajectory import Point, Reference
 
 THROTTLE = 1.0  # s between repeats of one log line about bad input
@@ -56,14 +61,11 @@ TASK_AXES = ["x", "y", "z", "rx", "ry", "rz"]  # names of ~/task_error's six ent
 
 
 def _poses(points) -> list[pin.SE3]:
-    """The poses of task points that are well formed (finite, unit quaternion); the others are
-    left to TaskReference.start, which refuses them with the reason."""
-    out = []
-    for p in points:
-        x = np.array([*p.position, *p.quaternion], dtype=float)
-        if x.size == 7 and np.isfinite(x).all() and abs(np.linalg.norm(x[3:]) - 1) < 1e-6:
-            out.append(pin.XYZQUATToSE3(x))
-    return out
+    """The poses of task points (pin.SE3 each), validated as TaskTrajectory validates them
+    (finite, quaternions unit to its tolerance and normalised): TrajectoryError otherwise."""
+    validate_task_points(points)
+    return [pin.SE3(unit_quaternion_matrix(p.quaternion), np.asarray(p.position, dtype=float))
+            for p in points]
 
 
 def _check_stamp(t: float) -> None:
@@ -504,7 +506,9 @@ class ControllerNode(Node):
         try:
             check_frame_id(msg.header.frame_id, self.model.base_frame)
             points = task_points(msg, self._built.task.frame)
-            self._check_reachable(_poses(points))
+            # Method 1's conversion solves the path itself (and refuses it with the time and the
+            # joint): only the reach bound here; Method 2 gets the IK check per pose
+            self._check_reachable(_poses(points), solve=not self._method1)
             if self._method1:
                 if self.tripped is not None:
                     self.reference.hold_at(self._q_last)
@@ -550,10 +554,10 @@ class ControllerNode(Node):
                                + (f" (Method 1: q_d = {np.round(q_target[self._out], 4).tolist()})"
                                   if self._method1 else ""))
 
-    def _check_reachable(self, poses) -> np.ndarray:
-        """MotionControlError unless every pose (pin.SE3) is within the arm's reach and has an
-        inverse-kinematics solution inside the joint limits (warm-started pose to pose); the
-        solution for the last pose (n,)."""
+    def _check_reachable(self, poses, solve: bool = True) -> np.ndarray:
+        """MotionControlError unless every pose (pin.SE3) is within the arm's reach and (with
+        ``solve``) has an inverse-kinematics solution inside the joint limits, warm-started pose
+        to pose; the solution for the last pose (n,), or the measured q without ``solve``."""
         fid = self.model.frame_id(self._built.task.frame)
         if fid not in self._reach:  # per task frame (task_frame may change)
             self._reach[fid] = ik.reach(self.model.model, fid)
@@ -566,6 +570,8 @@ class ControllerNode(Node):
                 raise MotionControlError(
                     f"{where} is outside the workspace: {d:.3f} m from the first joint, the "
                     f"arm reaches at most {radius:.3f} m")
+            if not solve:
+                continue
             res = ik.solve(self.model.model, fid, T, q, self.model.lower, self.model.upper)
             if not res.success:
                 raise MotionControlError(

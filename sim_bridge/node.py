@@ -106,25 +106,19 @@ class SimNode(Node):
         q0 = p["initial_positions"]
         limit = p["effort_limit"]
         try:
-            self.world = self._world(p, urdf, joints, q0, limit)
+            self.world = World(WorldConfig(
+                urdf_path=urdf, joints=joints, time_step=p["time_step"],
+                initial_positions=[] if np.size(q0) == 1 and np.ravel(q0)[0] == 0 else q0,
+                viscous_friction=p["viscous_friction"], coulomb_friction=p["coulomb_friction"],
+                disturbance=p["disturbance"], payload_mass=p["payload_mass"],
+                payload_link=p["payload_link"],
+                effort_limit=_effort_limit(limit),
+                position_noise=p["position_noise"], velocity_noise=p["velocity_noise"],
+                seed=p["seed"]))
         except Exception as exc:  # noqa: BLE001 - pybullet raises plain errors
             if self._tmp is not None:
                 self._tmp.cleanup()
             raise ValueError(f"cannot simulate {robot}: {exc}") from None
-        self._finish_init(p, robot)
-
-    def _world(self, p, urdf, joints, q0, limit) -> World:
-        return World(WorldConfig(
-            urdf_path=urdf, joints=joints, time_step=p["time_step"],
-            initial_positions=[] if np.size(q0) == 1 and np.ravel(q0)[0] == 0 else q0,
-            viscous_friction=p["viscous_friction"], coulomb_friction=p["coulomb_friction"],
-            disturbance=p["disturbance"], payload_mass=p["payload_mass"],
-            payload_link=p["payload_link"],
-            effort_limit=_effort_limit(limit),
-            position_noise=p["position_noise"], velocity_noise=p["velocity_noise"],
-            seed=p["seed"]))
-
-    def _finish_init(self, p, robot) -> None:
         self.mode = p["mode"]
         self.command_timeout = p["command_timeout"]
         self.lockstep_timeout = p["lockstep_timeout"]

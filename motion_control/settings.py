@@ -212,12 +212,9 @@ def build(model: RobotModel, values: Mapping[str, Any], q: np.ndarray | None = N
     omega = per_joint("natural_frequency", omega_v, n)
     zeta = per_joint("damping_ratio", zeta_v, n)
     derived: set[str] = set()
-    if np.all(omega > 0):
+    if np.all(omega > 0):  # make_gains above refused a mix of 0 and positive ω
         d = derive_joint_gains(name, model.mass_matrix(q), omega, zeta)
-    elif np.any(omega != 0):
-        raise SettingsError("natural_frequency must be positive on every joint (or 0 on all: "
-                            "then kp, kv and ki must be given)")
-    else:
+    else:  # ω = 0 on every joint: kp, kv (and ki) must be given
         d = {k: np.zeros(n) for k in ("kp", "kv", "ki")}
     use_omega = name in USES_NATURAL_FREQUENCY and np.all(omega > 0)
     # every gain given is checked, also those the ω, ζ form replaces: nothing invalid is kept

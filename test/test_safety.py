@@ -8,7 +8,7 @@ import pinocchio as pin
 import pytest
 
 from motion_control import settings
-from motion_control.errors import GainError
+from motion_control.errors import GainError, MotionControlError
 from motion_control.gains import make_gains
 from motion_control.guard import WINDOW
 from motion_control.laws import JOINT_LAWS, TASK_LAWS, make_law
@@ -190,9 +190,34 @@ def test_an_unstable_gain_is_refused_naming_joint_gain_and_bound():
 
 def test_stability_margin_zero_turns_the_check_off_and_a_bad_margin_is_refused():
     m = MODELS["iiwa"]
-    settings.build(m, {"controller": "pd", "kv": 20.0, "stability_margin": 0.0})
+    q0 = np.array(START["iiwa"])
+    with pytest.raises(GainError):
+        settings.build(m, {"controller": "pd", "kv": 20.0}, q=q0)
+    settings.build(m, {"controller": "pd", "kv": 20.0, "stability_margin": 0.0}, q=q0)
     with pytest.raises(settings.SettingsError, match="stability_margin must be >= 1"):
         settings.build(m, {"stability_margin": 0.5})
+
+
+@pytest.mark.parametrize(("values", "message"), [
+    ({"loop_period": -0.001}, "loop_period must be positive"),
+    ({"loop_period": "fast"}, "loop_period must be a number"),
+    ({"task.method1_rates": "euler"}, "task.method1_rates must be 'analytic' or 'numerical'"),
+    ({"kv": [1.0, 1.0, -1.0, 1.0, 1.0, 1.0, 1.0]}, r"kv\[2\] = -1 is not positive"),
+    ({"natural_frequency": [20.0, 0.0, 20.0, 20.0, 20.0, 20.0, 20.0]},
+     r"natural_frequency\[1\] = 0 is not positive"),
+])
+def test_bad_values_of_the_new_parameters_are_refused_naming_them(values, message):
+    with pytest.raises(MotionControlError, match=message):
+        settings.build(MODELS["iiwa"], values)
+
+
+def test_a_slower_measured_period_is_checked_at_that_period():
+    """The same gains pass at 1 ms and are refused at a 10 ms state period."""
+    m, q0 = MODELS["iiwa"], np.array(START["iiwa"])
+    settings.build(m, {"controller": "inverse_dynamics", "natural_frequency": 60.0}, q=q0)
+    with pytest.raises(GainError, match="at a 10 ms period"):
+        settings.build(m, {"controller": "inverse_dynamics", "natural_frequency": 60.0}, q=q0,
+                       period=0.01)
 
 
 # ----------------------------------------------------------------- the divergence guard

@@ -84,14 +84,16 @@ class Result:
             out[w.law] = max(out.get(w.law, 0.0), w.max_error)
         return out
 
-    def failures(self, realtime: bool) -> list[str]:
+    def failures(self, realtime: bool, timing: bool = True) -> list[str]:
+        """What failed. ``timing``: also judge the realtime missed-deadline trend, a wall-clock
+        figure for the benchmark on a quiet machine, not for CI on a shared one."""
         bad = []
         if not self.alive:
             bad.append("a node died")
         for name, g in zip(("sim", "controller"), self.rss_growth(), strict=True):
             if g >= 0.05:
                 bad.append(f"{name} RSS grew {100 * g:.1f} % (limit 5 %)")
-        if realtime:
+        if realtime and timing:
             first, last = self.missed_rates()
             if last > 2 * first + 5:  # per second; noise allowance on a shared 2-core box
                 bad.append(f"missed deadlines rose from {first:.1f}/s to {last:.1f}/s")

@@ -170,8 +170,9 @@ def run_ros(args) -> int:
         from trajectory_msgs.msg import JointTrajectory
 
         t0 = demo.sim_time()
+        # longer than the schedule: a law whose switch is answered late still gets its time
         demo.traj_pub.publish(JointTrajectory(joint_names=JOINTS,
-                                              points=motion_points(duration + 0.5)))
+                                              points=motion_points(2 * duration + 0.5)))
         print(f"demo: trajectory sent at sim t = {t0:.3f} s; {len(LAWS)} laws, "
               f"{args.seconds_per_law} s each", flush=True)
         for k, law in enumerate(LAWS):
@@ -181,8 +182,11 @@ def run_ros(args) -> int:
                 res = future.result().results[0]
                 if not res.successful:
                     raise RuntimeError(f"switch to {law} refused: {res.reason}")
+            # each law's window counts from its own switch: the SetParameters answer can come
+            # back late (a DDS stall) while the lockstep sim runs 2-3x real time, and a fixed
+            # schedule then left a law with no samples at all
             start_t = demo.sim_time()
-            end_t = t0 + (k + 1) * args.seconds_per_law
+            end_t = start_t + args.seconds_per_law
             spin_until(executor, lambda e=end_t: demo.sim_time() >= e, 120,
                        f"sim time {end_t:.2f} s")
             rows = [(t, w, e) for t, w, e in demo.errors if start_t < t <= end_t]

@@ -9,7 +9,8 @@ PACKAGE = "motion_control"
 setup(
     name=PACKAGE,
     version="0.1.0",
-    packages=[PACKAGE, f"{PACKAGE}.laws", f"{PACKAGE}.bag", f"{PACKAGE}.cli", "sim_bridge"],
+    packages=[PACKAGE, f"{PACKAGE}.core", f"{PACKAGE}.core.laws", f"{PACKAGE}.ros",
+              f"{PACKAGE}.bag", f"{PACKAGE}.cli", "sim_bridge"],
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
@@ -23,7 +24,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "controller = motion_control.node:main",
+            "controller = motion_control.ros.controller_node:main",
             "sim = sim_bridge.node:main",
             "send_trajectory = motion_control.cli.send_trajectory:main",
             "task_to_joint = motion_control.cli.task_to_joint:main",

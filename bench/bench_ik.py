@@ -11,8 +11,8 @@ import time
 
 import numpy as np
 
-from motion_control.method1 import Method1
-from motion_control.model import RobotModel
+from motion_control.core.method1 import Method1
+from motion_control.core.model import RobotModel
 
 FRAME = "lbr_iiwa_link_7"
 Q0 = np.array([0.0, 0.5, 0.0, -1.0, 0.0, 0.8, 0.0])

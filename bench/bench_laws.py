@@ -14,12 +14,12 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from motion_control.gains import make_gains
-from motion_control.laws import JOINT_LAWS, TASK_LAWS, make_law
-from motion_control.laws.task import default_task_config
-from motion_control.loop import ControlLoop
-from motion_control.model import Mismatch, RobotModel
-from motion_control.robots import BUILTIN_ROBOTS
+from motion_control.core.gains import make_gains
+from motion_control.core.laws import JOINT_LAWS, TASK_LAWS, make_law
+from motion_control.core.laws.task_base import default_task_config
+from motion_control.core.loop import ControlLoop
+from motion_control.core.model import Mismatch, RobotModel
+from motion_control.core.robots import BUILTIN_ROBOTS
 
 BATCH = 50
 

@@ -14,14 +14,14 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from motion_control.gains import make_gains
-from motion_control.laws import make_law
-from motion_control.laws.task import default_task_config
-from motion_control.loop import ControlLoop
-from motion_control.method1 import Method1
-from motion_control.model import RobotModel
-from motion_control.task_trajectory import TaskPoint, TaskTrajectory
-from motion_control.trajectory import Point, Reference
+from motion_control.core.gains import make_gains
+from motion_control.core.laws import make_law
+from motion_control.core.laws.task_base import default_task_config
+from motion_control.core.loop import ControlLoop
+from motion_control.core.method1 import Method1
+from motion_control.core.model import RobotModel
+from motion_control.core.task_trajectory import TaskPoint, TaskTrajectory
+from motion_control.core.trajectory import Point, Reference
 from sim_bridge.closed_loop import task_circle
 
 FRAME = "lbr_iiwa_link_7"

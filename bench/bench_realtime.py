@@ -15,7 +15,7 @@ import rclpy
 from bench_ros_loop import env, pingpong
 from diagnostic_msgs.msg import DiagnosticArray
 
-from motion_control.robots import config_dir
+from motion_control.core.robots import config_dir
 
 
 def one_run(seconds: float, single: bool) -> dict[str, float]:
@@ -25,7 +25,7 @@ def one_run(seconds: float, single: bool) -> dict[str, float]:
     args = ["--ros-args", "--params-file", str(config_dir() / "iiwa.yaml"),
             "-p", "mode:=realtime"]
     mods = ["motion_control.cli.sim_and_controller"] if single else ["sim_bridge.node",
-                                                                      "motion_control.node"]
+                                                                      "motion_control.ros.controller_node"]
     procs = [subprocess.Popen([sys.executable, "-m", m, *args], env=e,
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
              for m in mods]

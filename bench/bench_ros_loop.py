@@ -17,11 +17,11 @@ from pathlib import Path
 
 import numpy as np
 
-from motion_control.gains import make_gains
-from motion_control.laws import make_law
-from motion_control.loop import ControlLoop
-from motion_control.model import RobotModel
-from motion_control.robots import builtin_urdf_path, config_dir
+from motion_control.core.gains import make_gains
+from motion_control.core.laws import make_law
+from motion_control.core.loop import ControlLoop
+from motion_control.core.model import RobotModel
+from motion_control.core.robots import builtin_urdf_path, config_dir
 from sim_bridge.closed_loop import constant, run
 from sim_bridge.world import World, WorldConfig
 
@@ -81,7 +81,7 @@ def lockstep(seconds: float, executor: str, extra: list[str],
     procs += [subprocess.Popen([sys.executable, "-m", mod, "--ros-args", "--params-file", params,
                                 "-p", f"executor:={executor}", *extra], env=e,
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-              for mod in ("sim_bridge.node", "motion_control.node")]
+              for mod in ("sim_bridge.node", "motion_control.ros.controller_node")]
     ctx = rclpy.context.Context()
     rclpy.init(context=ctx, domain_id=int(e["ROS_DOMAIN_ID"]))
     node = rclpy.create_node("bench", context=ctx)

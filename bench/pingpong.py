@@ -17,7 +17,7 @@ import rclpy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from motion_control.ros_run import close, make_executor
+from motion_control.ros.run import close, make_executor
 
 NAMES = [f"j{i}" for i in range(7)]
 

@@ -118,7 +118,7 @@ def run(sim_seconds: float, realtime: bool, seed: int = 1, log_dir: Path | None 
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
     from motion_control.cli.demo import stop
-    from motion_control.model import RobotModel
+    from motion_control.core.model import RobotModel
 
     rng = np.random.default_rng(seed)
     domain = random.Random(time.time_ns() ^ os.getpid()).randrange(100, 200)
@@ -129,7 +129,7 @@ def run(sim_seconds: float, realtime: bool, seed: int = 1, log_dir: Path | None 
     # ~/reference and ~/error at 100 Hz (monitor_every): the soak watches, it must not load
     # the 1 kHz loop it measures
     for mod, extra in (("sim_bridge.node", ["-p", f"mode:={mode}"]),
-                       ("motion_control.node", ["-p", "monitor_every:=10"])):
+                       ("motion_control.ros.controller_node", ["-p", "monitor_every:=10"])):
         out = (open(log_dir / f"{mod}.log", "w") if log_dir else subprocess.DEVNULL)  # noqa: SIM115
         procs.append(subprocess.Popen([sys.executable, "-m", mod, "--ros-args", "--params-file",
                                        str(PARAMS), *extra], env=env, stdout=out,

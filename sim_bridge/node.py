@@ -26,8 +26,8 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from motion_control.robots import BUILTIN_ROBOTS, builtin_urdf_path, resolve_urdf_path
-from motion_control.ros_run import Throttle
+from motion_control.core.robots import BUILTIN_ROBOTS, builtin_urdf_path, resolve_urdf_path
+from motion_control.ros.run import Throttle
 from sim_bridge.world import CommandError, World, WorldConfig, loadable_urdf
 
 THROTTLE = 1.0
@@ -324,7 +324,7 @@ class SimNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """``sim`` executable."""
-    from motion_control.ros_run import executor_choice, run
+    from motion_control.ros.run import executor_choice, run
 
     return run([SimNode], args, executor=executor_choice(args))
 

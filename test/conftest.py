@@ -10,7 +10,7 @@ import pytest
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
 
-from motion_control.model import RobotModel  # noqa: E402
+from motion_control.core.model import RobotModel  # noqa: E402
 
 # A configuration of the iiwa away from singularities and joint limits, with real gravity load.
 IIWA_Q0 = np.array([0.0, 0.5, 0.0, -1.0, 0.0, 0.8, 0.0])

@@ -9,12 +9,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from motion_control.gains import make_gains
-from motion_control.laws import make_law
-from motion_control.loop import ControlLoop
-from motion_control.model import Mismatch
-from motion_control.robots import builtin_urdf_path
-from motion_control.trajectory import Point, Reference
+from motion_control.core.gains import make_gains
+from motion_control.core.laws import make_law
+from motion_control.core.loop import ControlLoop
+from motion_control.core.model import Mismatch
+from motion_control.core.robots import builtin_urdf_path
+from motion_control.core.trajectory import Point, Reference
 from sim_bridge.closed_loop import constant, run, sinusoid
 from sim_bridge.world import World, WorldConfig
 

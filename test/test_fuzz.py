@@ -29,7 +29,7 @@ from trajectory_msgs.msg import (
     MultiDOFJointTrajectoryPoint,
 )
 
-from motion_control.model import RobotModel
+from motion_control.core.model import RobotModel
 
 from test_ros_nodes import JOINTS, Q0, System
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from motion_control.errors import GainError, StateError, UnknownLawError
-from motion_control.gains import make_gains
-from motion_control.laws import JOINT_LAWS, REGISTRY, make_law
-from motion_control.loop import ControlLoop
+from motion_control.core.errors import GainError, StateError, UnknownLawError
+from motion_control.core.gains import make_gains
+from motion_control.core.laws import JOINT_LAWS, REGISTRY, make_law
+from motion_control.core.loop import ControlLoop
 
 from conftest import IIWA_Q0
 

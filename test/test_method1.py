@@ -8,16 +8,16 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from motion_control import settings
-from motion_control.gains import make_gains
-from motion_control.laws import make_law
-from motion_control.laws.task import default_task_config
-from motion_control.loop import ControlLoop
-from motion_control.method1 import Method1, Method1Error
-from motion_control.model import RobotModel
-from motion_control.robots import BUILTIN_ROBOTS, builtin_urdf_path
-from motion_control.task_trajectory import TaskPoint, TaskTrajectory
-from motion_control.trajectory import Point, Reference
+from motion_control.core import settings
+from motion_control.core.gains import make_gains
+from motion_control.core.laws import make_law
+from motion_control.core.laws.task_base import default_task_config
+from motion_control.core.loop import ControlLoop
+from motion_control.core.method1 import Method1, Method1Error
+from motion_control.core.model import RobotModel
+from motion_control.core.robots import BUILTIN_ROBOTS, builtin_urdf_path
+from motion_control.core.task_trajectory import TaskPoint, TaskTrajectory
+from motion_control.core.trajectory import Point, Reference
 from sim_bridge.closed_loop import task_circle
 from sim_bridge.world import World, WorldConfig
 
@@ -39,8 +39,8 @@ def circle(T0: pin.SE3):
 
 def drift(conv: Method1, q, v) -> np.ndarray:
     """J̇ q̇ (6,): the classical acceleration at q̈ = 0, base-aligned."""
-    pin.forwardKinematics(conv.m, conv.d, q, v, np.zeros(len(q)))
-    return pin.getFrameClassicalAcceleration(conv.m, conv.d, conv.fid,
+    pin.forwardKinematics(conv.model, conv.data, q, v, np.zeros(len(q)))
+    return pin.getFrameClassicalAcceleration(conv.model, conv.data, conv.fid,
                                              pin.LOCAL_WORLD_ALIGNED).vector
 
 

@@ -7,9 +7,9 @@ import pinocchio as pin
 import pybullet as p
 import pytest
 
-from motion_control.errors import ModelError
-from motion_control.model import Mismatch, RobotModel
-from motion_control.robots import builtin_urdf_path
+from motion_control.core.errors import ModelError
+from motion_control.core.model import Mismatch, RobotModel
+from motion_control.core.robots import builtin_urdf_path
 from sim_bridge.world import World, WorldConfig
 
 TOL = 1e-9
@@ -163,8 +163,8 @@ def test_coriolis_matrix_is_the_christoffel_one(robot):
 
 def test_pd_plus_torque_uses_the_christoffel_coriolis_matrix(iiwa):
     """τ = K_p e + K_v ė + M(q)q̈_d + C(q, q̇)q̇_d + g(q) with C from M's derivatives (not Cᵀ)."""
-    from motion_control.gains import make_gains
-    from motion_control.laws import make_law
+    from motion_control.core.gains import make_gains
+    from motion_control.core.laws import make_law
 
     g = make_gains(7, kp=50.0, kv=9.0)
     law = make_law("pd_plus", iiwa, g)

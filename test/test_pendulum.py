@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from motion_control.gains import make_gains
-from motion_control.laws import make_law
-from motion_control.model import GRAVITY, Mismatch
+from motion_control.core.gains import make_gains
+from motion_control.core.laws import make_law
+from motion_control.core.model import GRAVITY, Mismatch
 
 M_BOB, L = 1.0, 1.0  # config/pendulum.urdf
 

@@ -18,10 +18,10 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from motion_control import settings
-from motion_control.gains import make_gains
-from motion_control.laws import JOINT_LAWS, make_law
-from motion_control.model import RobotModel
+from motion_control.core import settings
+from motion_control.core.gains import make_gains
+from motion_control.core.laws import JOINT_LAWS, make_law
+from motion_control.core.model import RobotModel
 
 from ros_helpers import CONFIG, Probe, Proc, fresh_domain
 
@@ -679,7 +679,7 @@ def test_a_refused_request_changes_nothing_not_even_monitor_every():
     import rclpy
     from rclpy.parameter import Parameter
 
-    from motion_control.node import ControllerNode
+    from motion_control.ros.controller_node import ControllerNode
 
     ctx = rclpy.context.Context()
     rclpy.init(context=ctx, domain_id=fresh_domain(),

@@ -13,7 +13,7 @@ from geometry_msgs.msg import PoseStamped, Transform, Twist
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
-from motion_control.model import RobotModel
+from motion_control.core.model import RobotModel
 
 from test_ros_nodes import JOINTS, System, stamp
 
@@ -222,7 +222,7 @@ def pybullet_pose(q: np.ndarray) -> np.ndarray:
     """The task frame's pose as pybullet's own forward kinematics sees it at q (4, 4)."""
     import pybullet as p
 
-    from motion_control.robots import builtin_urdf_path
+    from motion_control.core.robots import builtin_urdf_path
     from sim_bridge.world import World, WorldConfig
 
     with World(WorldConfig(str(builtin_urdf_path("iiwa")), joints=JOINTS,

@@ -7,15 +7,15 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from motion_control import settings
-from motion_control.errors import GainError, MotionControlError
-from motion_control.gains import make_gains
-from motion_control.guard import WINDOW
-from motion_control.laws import JOINT_LAWS, TASK_LAWS, make_law
-from motion_control.loop import ControlLoop
-from motion_control.model import RobotModel
-from motion_control.robots import builtin_urdf_path
-from motion_control.stability import spectral_radius
+from motion_control.core import settings
+from motion_control.core.errors import GainError, MotionControlError
+from motion_control.core.gains import make_gains
+from motion_control.core.guard import WINDOW
+from motion_control.core.laws import JOINT_LAWS, TASK_LAWS, make_law
+from motion_control.core.loop import ControlLoop
+from motion_control.core.model import RobotModel
+from motion_control.core.robots import builtin_urdf_path
+from motion_control.core.stability import spectral_radius
 from sim_bridge.world import World, WorldConfig
 
 H = 1e-3
@@ -156,7 +156,7 @@ def test_the_check_agrees_with_pybullet_for_pd_on_the_iiwa_wrist():
         kv = base.kv.copy()
         kv[6] = kv7
         law = make_law("pd", m, make_gains(7, kp=base.kp, kv=kv))
-        from motion_control.stability import law_loops, worst
+        from motion_control.core.stability import law_loops, worst
         return worst(law_loops(law, q0)[0], H, 1.0)[0], law
 
     lo, hi = 0.0, 5.0
@@ -174,7 +174,7 @@ def test_the_check_agrees_with_pybullet_for_pd_on_the_iiwa_wrist():
 
 
 def _mats(law, q):
-    from motion_control.stability import law_loops
+    from motion_control.core.stability import law_loops
     loop = law_loops(law, q)[0]
     return loop.matrices(loop.gains)
 
@@ -253,7 +253,7 @@ def test_a_run_away_trips_the_guard_before_any_joint_passes_its_velocity_limit(c
 
 
 def test_the_guard_window_rule_trips_on_saturation_without_progress():
-    from motion_control.guard import DivergenceGuard
+    from motion_control.core.guard import DivergenceGuard
     g = DivergenceGuard(np.full(2, 10.0))
     g.start(0.5)
     steps = int(round(WINDOW / H))

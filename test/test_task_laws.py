@@ -13,16 +13,16 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from motion_control.errors import GainError, ModelError
-from motion_control.gains import make_gains
-from motion_control.laws import make_law
-from motion_control.laws.task import default_task_config, make_task_gains
-from motion_control.loop import ControlLoop
-from motion_control.model import RobotModel
-from motion_control.orientation import make_orientation_error
-from motion_control.robots import BUILTIN_ROBOTS, builtin_urdf_path
-from motion_control.task_space import euler_zyx
-from motion_control.task_trajectory import TaskPoint, TaskReference
+from motion_control.core.errors import GainError, ModelError
+from motion_control.core.gains import make_gains
+from motion_control.core.laws import make_law
+from motion_control.core.laws.task_base import default_task_config, make_task_gains
+from motion_control.core.loop import ControlLoop
+from motion_control.core.model import RobotModel
+from motion_control.core.orientation import make_orientation_error
+from motion_control.core.robots import BUILTIN_ROBOTS, builtin_urdf_path
+from motion_control.core.task_space import euler_zyx
+from motion_control.core.task_trajectory import TaskPoint, TaskReference
 from sim_bridge.closed_loop import run_task
 from sim_bridge.world import World, WorldConfig
 
@@ -365,7 +365,7 @@ def test_task_law_refusals_name_the_problem():
 ])
 def test_task_settings_are_validated_whatever_the_law(change, message):
     """Checked even while a joint law runs, so a later switch to a task law cannot fail."""
-    from motion_control import settings
+    from motion_control.core import settings
 
     model = RobotModel.from_builtin("iiwa")
     values = {"controller": "inverse_dynamics", **change}

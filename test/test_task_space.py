@@ -6,7 +6,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from motion_control.task_space import (
+from motion_control.core.task_space import (
     damped_pinv,
     error_axis_angle,
     error_euler_zyx,

@@ -7,8 +7,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from motion_control.errors import TrajectoryError
-from motion_control.task_trajectory import TaskPoint, TaskReference, TaskTrajectory
+from motion_control.core.errors import TrajectoryError
+from motion_control.core.task_trajectory import TaskPoint, TaskReference, TaskTrajectory
 
 RNG = np.random.default_rng(5)
 

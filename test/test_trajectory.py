@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from motion_control.errors import TrajectoryError
-from motion_control.trajectory import JointTrajectory, Point, Reference
+from motion_control.core.errors import TrajectoryError
+from motion_control.core.trajectory import JointTrajectory, Point, Reference
 
 NAMES = ["a", "b"]
 START = (np.array([0.0, 1.0]), np.array([0.5, 0.0]), np.array([0.0, -1.0]))

@@ -105,7 +105,8 @@ def run_pair(tmp_path, domain: int, ns_sim: str | None, ns_ctl: str | None,
 
     procs = []
     try:
-        for ns, mod in ((ns_sim, "sim_bridge.node"), (ns_ctl, "motion_control.node")):
+        for ns, mod in ((ns_sim, "sim_bridge.node"),
+                        (ns_ctl, "motion_control.ros.controller_node")):
             log = open(tmp_path / f"{mod}.{ns or 'host'}.log", "w")  # noqa: SIM115
             procs.append(subprocess.Popen(cmd(ns, [sys.executable, "-m", mod, *params]),
                                           env=env, stdout=log, stderr=subprocess.STDOUT,

@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from motion_control.metrics import Segment, segment, table
-from motion_control.robots import config_dir
+from motion_control.core.metrics import Segment, segment, table
+from motion_control.core.robots import config_dir
 
 LAWS = ("pd_gravity", "pd_plus", "inverse_dynamics", "pid_inverse_dynamics",
         "approximate_inverse_dynamics", "pd_feedforward", "pid", "pd")
@@ -122,8 +122,8 @@ def stop(procs: list[subprocess.Popen]) -> None:
 def run_ros(args) -> int:
     import rclpy
 
-    from motion_control.model import RobotModel
-    from motion_control.ros_run import close, make_executor
+    from motion_control.core.model import RobotModel
+    from motion_control.ros.run import close, make_executor
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -132,7 +132,7 @@ def run_ros(args) -> int:
     print(f"demo: starting sim ({mode}) and controller; logs in {out}/", flush=True)
     procs = [start("sim_bridge.node", ["--params-file", params, "-p", f"mode:={mode}"],
                    out / "sim.log"),
-             start("motion_control.node", ["--params-file", params,
+             start("motion_control.ros.controller_node", ["--params-file", params,
                                            "-p", f"controller:={LAWS[0]}",
                                            # one bandwidth for every law (the default 20
                                            # rad/s leaves PD 0.155 rad under gravity here,

@@ -8,12 +8,12 @@ import time
 
 import numpy as np
 
-from motion_control.gains import make_gains
-from motion_control.laws import JOINT_LAWS, make_law
-from motion_control.loop import ControlLoop
-from motion_control.metrics import segment, table
-from motion_control.model import Mismatch, RobotModel
-from motion_control.robots import builtin_urdf_path
+from motion_control.core.gains import make_gains
+from motion_control.core.laws import JOINT_LAWS, make_law
+from motion_control.core.loop import ControlLoop
+from motion_control.core.metrics import segment, table
+from motion_control.core.model import Mismatch, RobotModel
+from motion_control.core.robots import builtin_urdf_path
 from sim_bridge.closed_loop import run, sinusoid
 from sim_bridge.world import World, WorldConfig
 

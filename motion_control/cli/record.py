@@ -118,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
     from rclpy.utilities import remove_ros_args
 
     from motion_control.bag.writer import BagWriter
-    from motion_control.ros_run import close, make_executor
+    from motion_control.ros.run import close, make_executor
 
     argv = list(sys.argv if argv is None else argv)
     ap = argparse.ArgumentParser(prog="record", description=__doc__,

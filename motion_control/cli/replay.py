@@ -16,7 +16,7 @@ import time
 
 from motion_control.bag.reader import BagError, read_bag
 from motion_control.cli.record import message_class
-from motion_control.ros_run import wait_for_subscribers
+from motion_control.ros.run import wait_for_subscribers
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -79,7 +79,7 @@ def law_switches(bag: Bag, node: str = "motion_controller") -> list[tuple[int, s
 
 def analyse(bag: Bag, effort_limit: np.ndarray | None = None):
     """Segments per law with their statistics, and the series the plots use."""
-    from motion_control.metrics import Segment
+    from motion_control.core.metrics import Segment
 
     refs = _deserialize(bag, "/motion_controller/reference") \
         if "/motion_controller/reference" in bag.topics else []

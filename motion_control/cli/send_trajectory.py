@@ -17,8 +17,8 @@ from pathlib import Path
 import yaml
 from builtin_interfaces.msg import Duration
 
-from motion_control.errors import TrajectoryError
-from motion_control.trajectory import Point, validate
+from motion_control.core.errors import TrajectoryError
+from motion_control.core.trajectory import Point, validate
 
 DEFAULT_TOPIC = "/motion_controller/joint_trajectory"
 
@@ -67,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     from rclpy.utilities import remove_ros_args
     from trajectory_msgs.msg import JointTrajectory
 
-    from motion_control.ros_run import wait_for_subscribers
+    from motion_control.ros.run import wait_for_subscribers
 
     argv = list(sys.argv if argv is None else argv)
     ap = argparse.ArgumentParser(prog="send_trajectory", description=__doc__,

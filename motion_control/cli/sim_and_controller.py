@@ -8,8 +8,8 @@ import sys
 
 
 def main(args: list[str] | None = None) -> int:
-    from motion_control.node import ControllerNode
-    from motion_control.ros_run import executor_choice, run
+    from motion_control.ros.controller_node import ControllerNode
+    from motion_control.ros.run import executor_choice, run
     from sim_bridge.node import SimNode
 
     return run([SimNode, ControllerNode], args, executor=executor_choice(args))

@@ -29,11 +29,11 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from motion_control.errors import MotionControlError
-from motion_control.method1 import RATES, Method1
-from motion_control.model import RobotModel
-from motion_control.robots import BUILTIN_ROBOTS
-from motion_control.task_trajectory import TaskPoint, TaskTrajectory
+from motion_control.core.errors import MotionControlError
+from motion_control.core.method1 import RATES, Method1
+from motion_control.core.model import RobotModel
+from motion_control.core.robots import BUILTIN_ROBOTS
+from motion_control.core.task_trajectory import TaskPoint, TaskTrajectory
 
 
 def read_task_file(path: str) -> tuple[str | None, list[TaskPoint]]:

@@ -52,7 +52,7 @@ def record(name: str, ctl_args: list[str], sim_args: list[str], switch) -> Path:
 
     from motion_control.bag.writer import BagWriter
     from motion_control.cli.record import Recorder
-    from motion_control.model import RobotModel
+    from motion_control.core.model import RobotModel
 
     out = HERE / name
     if out.exists():
@@ -93,7 +93,7 @@ def record(name: str, ctl_args: list[str], sim_args: list[str], switch) -> Path:
             ex.spin_once(timeout_sec=0.01)
             rec.discover()
 
-    procs = [start("motion_control.node", ctl_args)]
+    procs = [start("motion_control.ros.controller_node", ctl_args)]
     try:
         # The controller first; once the recorder hears its publishers, the sim, which does
         # not step until the controller and both of our readers listen to /joint_states: so

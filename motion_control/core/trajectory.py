@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from motion_control.errors import TrajectoryError
+from motion_control.core.errors import TrajectoryError
 
 
 @dataclass(frozen=True)

@@ -12,22 +12,22 @@ from typing import Any
 
 import numpy as np
 
-from motion_control.errors import MotionControlError
-from motion_control.gains import make_gains, per_joint
-from motion_control.laws import ControlLaw, law_class, make_law
-from motion_control.laws.task import (
+from motion_control.core.errors import MotionControlError
+from motion_control.core.gains import make_gains, per_joint
+from motion_control.core.laws import ControlLaw, law_class, make_law
+from motion_control.core.laws.task_base import (
     TASK_DIM,
     TaskConfig,
     make_nullspace_gains,
     make_task_gains,
 )
-from motion_control.model import Mismatch, RobotModel
-from motion_control.orientation import make_orientation_error
-from motion_control.stability import check_loop, law_loops, task_inertia_diagonal
+from motion_control.core.model import Mismatch, RobotModel
+from motion_control.core.orientation import make_orientation_error
+from motion_control.core.stability import check_loop, law_loops, task_inertia_diagonal
 
 #: Defaults of the law parameters. A gain left at 0 is derived from one bandwidth (ω, ζ) and the
 #: model at the configuration the law starts from (see ``derive_joint_gains``); every gain set is
-#: then checked by the sampled-loop stability check (motion_control.stability).
+#: then checked by the sampled-loop stability check (motion_control.core.stability).
 DEFAULTS: dict[str, Any] = {
     "controller": "inverse_dynamics",
     "kp": 0.0,  # 0: derived

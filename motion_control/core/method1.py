@@ -24,8 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from motion_control.errors import MotionControlError
-from motion_control.task_space import manipulability_damping
+from motion_control.core.errors import MotionControlError
+from motion_control.core.task_space import manipulability_damping
 
 LWA = pin.LOCAL_WORLD_ALIGNED
 TOLERANCE = 1e-10  # m and rad: the FK residual every sample must reach
@@ -57,7 +57,7 @@ class JointSamples:
 class Method1:
     """The conversion for one arm and frame: ``convert`` a sampled task reference.
 
-    model: a motion_control RobotModel; frame: the task frame; nullspace_kp (n,) K_n (1/s) and
+    robot: a motion_control RobotModel; frame: the task frame; nullspace_kp (n,) K_n (1/s) and
     posture q₀ (n,) for a redundant arm (posture None: the configuration it starts from).
 
     Example (iiwa, a pose 5 cm lower reached in 1 s)::
@@ -67,28 +67,28 @@ class Method1:
         samples.q[-1]  # FK of it is the last pose to 1e-10
     """
 
-    def __init__(self, model, frame: str, nullspace_kp: float | np.ndarray = 1.0,
+    def __init__(self, robot, frame: str, nullspace_kp: float | np.ndarray = 1.0,
                  posture: np.ndarray | None = None, damping: float = 0.05,
                  manipulability_threshold: float = 0.01) -> None:
-        self.model = model
-        self.m = model.model
-        self.d = self.m.createData()
-        self.fid = model.frame_id(frame)
+        self.robot = robot  # the RobotModel; model, data: its Pinocchio model and own data
+        self.model = robot.model
+        self.data = self.model.createData()
+        self.fid = robot.frame_id(frame)
         self.frame = frame
-        self.n = model.n
-        self.redundant = model.n > 6
-        self.kn = np.broadcast_to(np.asarray(nullspace_kp, dtype=float), (model.n,)).copy()
+        self.n = robot.n
+        self.redundant = robot.n > 6
+        self.kn = np.broadcast_to(np.asarray(nullspace_kp, dtype=float), (robot.n,)).copy()
         self.posture = None if posture is None else np.asarray(posture, dtype=float).copy()
         self.damping, self.threshold = damping, manipulability_threshold
 
     def __repr__(self) -> str:
-        return (f"Method1({self.model.name}, frame {self.frame}, "
+        return (f"Method1({self.robot.name}, frame {self.frame}, "
                 f"{'redundant: null-space posture' if self.redundant else 'exact J⁻¹'})")
 
     # ------------------------------------------------------------------ one formula each
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """J(q) (6, n), base-aligned."""
-        return pin.computeFrameJacobian(self.m, self.d, q, self.fid, LWA)
+        return pin.computeFrameJacobian(self.model, self.data, q, self.fid, LWA)
 
     def pinv(self, J: np.ndarray) -> np.ndarray:
         """J⁺ = Jᵀ(J Jᵀ + λ² I)⁻¹ (n, 6): J⁻¹ on a 6-DoF arm, the minimum-norm inverse on 7,
@@ -114,9 +114,9 @@ class Method1:
     def accelerations(self, q: np.ndarray, v: np.ndarray, V: np.ndarray,
                       A: np.ndarray) -> np.ndarray:
         """q̈ = J⁺(𝒱̇ − J̇ q̇) + N (∂q̇/∂q) q̇ (n,)."""
-        m, d = self.m, self.d
-        pin.forwardKinematics(m, d, q, v, np.zeros(self.n))
-        drift = pin.getFrameClassicalAcceleration(m, d, self.fid, LWA).vector
+        model, data = self.model, self.data
+        pin.forwardKinematics(model, data, q, v, np.zeros(self.n))
+        drift = pin.getFrameClassicalAcceleration(model, data, self.fid, LWA).vector
         J = self.jacobian(q)
         Jp = self.pinv(J)
         a = Jp @ (A - drift)
@@ -127,16 +127,16 @@ class Method1:
 
     def project(self, q: np.ndarray, T_d: pin.SE3) -> tuple[np.ndarray, float]:
         """q moved onto FK(q) = T_d by minimum-norm Newton steps; (q, residual ‖log6‖)."""
-        m, d, fid = self.m, self.d, self.fid
+        model, data, fid = self.model, self.data, self.fid
         err = np.inf
         for _ in range(NEWTON_STEPS):
-            pin.framesForwardKinematics(m, d, q)
-            Te = d.oMf[fid].actInv(T_d)
+            pin.framesForwardKinematics(model, data, q)
+            Te = data.oMf[fid].actInv(T_d)
             e = pin.log6(Te).vector
             err = float(np.linalg.norm(e))
             if err < TOLERANCE:
                 break
-            J = pin.Jlog6(Te) @ pin.computeFrameJacobian(m, d, q, fid, pin.LOCAL)
+            J = pin.Jlog6(Te) @ pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL)
             q = q + self.pinv(J) @ e
         return q, err
 
@@ -154,8 +154,8 @@ class Method1:
             raise Method1Error(f"rates must be one of {RATES}, got {rates!r}")
         if not dt > 0 or not t1 >= t0:
             raise Method1Error(f"need dt > 0 and t1 >= t0, got dt = {dt}, [{t0}, {t1}]")
-        lower = self.model.lower if lower is None else lower
-        upper = self.model.upper if upper is None else upper
+        lower = self.robot.lower if lower is None else lower
+        upper = self.robot.upper if upper is None else upper
         if self.redundant and self.posture is None:
             self.posture = np.array(q_start, dtype=float)
         k = max(int(np.ceil((t1 - t0) / dt - 1e-9)), 1)
@@ -178,7 +178,7 @@ class Method1:
                 j = int(bad[0])
                 limit = lower[j] if q[j] < lower[j] else upper[j]
                 raise Method1Error(f"at t = {t:.3f} s the path needs "
-                                   f"{self.model.joint_names[j]} = {q[j]:.4f} rad, beyond its "
+                                   f"{self.robot.joint_names[j]} = {q[j]:.4f} rad, beyond its "
                                    f"limit {limit:.4f}")
             Q[i], Vq[i] = q, self.rates(q, V)  # the integration needs q̇ in both variants
             if rates == "analytic":

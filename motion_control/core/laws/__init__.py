@@ -2,12 +2,26 @@
 
 from __future__ import annotations
 
-from motion_control.errors import UnknownLawError
-from motion_control.gains import Gains
-from motion_control.laws import compensated, inverse_dynamics, pd  # noqa: F401 (registers)
-from motion_control.laws.base import REGISTRY, ControlLaw
-from motion_control.laws.task import TaskConfig  # also registers the task laws
-from motion_control.model import Mismatch, RobotModel
+from motion_control.core.errors import UnknownLawError
+from motion_control.core.gains import Gains
+
+# one module per law, named as the lecture names it; importing registers it
+from motion_control.core.laws import (  # noqa: F401
+    approximate_inverse_dynamics,
+    inverse_dynamics,
+    pd,
+    pd_feedforward,
+    pd_gravity,
+    pd_plus,
+    pid,
+    pid_inverse_dynamics,
+    se3_inverse_dynamics,
+    task_inverse_dynamics,
+    task_pd_gravity,
+)
+from motion_control.core.laws.base import REGISTRY, ControlLaw
+from motion_control.core.laws.task_base import TaskConfig
+from motion_control.core.model import Mismatch, RobotModel
 
 JOINT_LAWS = (
     "pd", "pid", "pd_feedforward", "pd_gravity", "pd_plus",

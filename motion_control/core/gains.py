@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from motion_control.errors import GainError
+from motion_control.core.errors import GainError
 
 Scalars = float | int | Sequence[float] | np.ndarray
 

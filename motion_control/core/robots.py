@@ -45,19 +45,17 @@ BUILTIN_ROBOTS: dict[str, BuiltinRobot] = {
 
 
 def config_dir() -> Path:
-    """This package's config/ folder: the installed share/ copy, else the source tree's."""
-    here = Path(__file__).resolve().parent.parent / "config"
-    candidates = [here]
+    """This package's config/ folder: the source tree's in a checkout (an editable install
+    sees edits at once), else the installed share/ copy (colcon, pip)."""
+    here = Path(__file__).resolve().parents[2] / "config"
+    if (here / "pendulum.urdf").is_file():
+        return here
     try:
         from ament_index_python.packages import get_package_share_directory
 
-        candidates.insert(0, Path(get_package_share_directory("motion_control")) / "config")
-    except Exception:  # noqa: BLE001 - no ament index (plain checkout): use the source tree
-        pass
-    for c in candidates:
-        if c.is_dir():
-            return c
-    return here
+        return Path(get_package_share_directory("motion_control")) / "config"
+    except Exception:  # noqa: BLE001 - no ament index either: report the source path
+        return here
 
 
 def builtin_urdf_path(name: str) -> Path:

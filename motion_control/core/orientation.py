@@ -22,8 +22,8 @@ from typing import ClassVar
 import numpy as np
 import pinocchio as pin
 
-from motion_control.errors import MotionControlError
-from motion_control.task_space import (
+from motion_control.core.errors import MotionControlError
+from motion_control.core.task_space import (
     cross,
     error_axis_angle,
     error_quaternion,

@@ -7,8 +7,8 @@ from typing import ClassVar
 
 import numpy as np
 
-from motion_control.gains import Gains
-from motion_control.model import RobotModel
+from motion_control.core.gains import Gains, require_integral
+from motion_control.core.model import RobotModel
 
 REGISTRY: dict[str, type[ControlLaw]] = {}
 
@@ -24,18 +24,22 @@ class ControlLaw:
 
     ``torque`` may return a buffer owned by Pinocchio's data: callers copy it (ControlLoop
     does). Laws never validate or clamp: ControlLoop does that once for all of them.
+    ``robot`` is the RobotModel; ``model, data`` are its Pinocchio model and data.
     """
 
     name: ClassVar[str] = ""
     integrates: ClassVar[bool] = False  # keeps ∫e: reset() restarts it
     space: ClassVar[str] = "joint"  # "task": the reference is a pose (T_d, V_d, A_d)
 
-    def __init__(self, model: RobotModel, gains: Gains) -> None:
+    def __init__(self, robot: RobotModel, gains: Gains) -> None:
         self.check(gains)
-        self.model = model
-        self.m, self.d = model.model, model.data
+        self.robot = robot
+        self.model, self.data = robot.model, robot.data  # Pinocchio's, as in its examples
         self.kp, self.kv, self.ki = gains.kp, gains.kv, gains.ki
         self.gains = gains
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.name!r}, {self.robot.name}, {self.gains!r})"
 
     @classmethod
     def check(cls, gains: Gains) -> None:
@@ -54,6 +58,9 @@ class ControlLaw:
 
 class Integrator:
     """∫e dt by forward Euler, each entry clamped to ±limit (anti-windup)."""
+
+    def __repr__(self) -> str:
+        return f"Integrator(value={self.value.tolist()}, limit={self.limit.tolist()})"
 
     def __init__(self, limit: np.ndarray) -> None:
         self.limit = limit
@@ -84,14 +91,12 @@ class IntegratingLaw(ControlLaw):
 
     integrates = True
 
-    def __init__(self, model: RobotModel, gains: Gains) -> None:
-        super().__init__(model, gains)
+    def __init__(self, robot: RobotModel, gains: Gains) -> None:
+        super().__init__(robot, gains)
         self.integral = Integrator(gains.integral_limit)
 
     @classmethod
     def check(cls, gains: Gains) -> None:
-        from motion_control.gains import require_integral
-
         require_integral(gains, cls.name)
 
     def reset(self) -> None:

@@ -8,9 +8,9 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Pose, Twist
 from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
-from motion_control.errors import TrajectoryError
-from motion_control.task_trajectory import TaskPoint, unit_quaternion_matrix
-from motion_control.trajectory import Point
+from motion_control.core.errors import TrajectoryError
+from motion_control.core.task_trajectory import TaskPoint, unit_quaternion_matrix
+from motion_control.core.trajectory import Point
 
 
 def stamp_to_sec(stamp: Time) -> float:

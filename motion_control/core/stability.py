@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from motion_control.errors import GainError
+from motion_control.core.errors import GainError
 
 DELAYS = (0, 1)  # periods between the state and the command that answers it
 #: ρ at most this is not divergent: a mode with ρ = 1 exactly is a direction the law leaves
@@ -280,7 +280,7 @@ def law_loops(law, q: np.ndarray, derived: set[str] | None = None) -> list[LoopM
     import pinocchio as pin
 
     derived = set() if derived is None else derived
-    model = law.model
+    model = law.robot
     M = model.mass_matrix(q)
     Minv = np.linalg.inv(M)
     names = model.joint_names
@@ -293,7 +293,7 @@ def law_loops(law, q: np.ndarray, derived: set[str] | None = None) -> list[LoopM
         if law.name in ID_FAMILY:
             return [_diag_loop(names, gains, "kp", "kv", ki, derived)]
         if law.name == "approximate_inverse_dynamics":
-            approx = law.m
+            approx = law.model
             Mhat = pin.crba(approx, approx.createData(), q)
             Mhat = np.triu(Mhat) + np.triu(Mhat, 1).T
             dg = (pin.computeGeneralizedGravityDerivatives(model.model, model.data, q)

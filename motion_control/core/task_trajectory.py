@@ -2,7 +2,7 @@
 
 A reference sample is (T_d (pin.SE3), V_d (6,), A_d (6,)): the pose of the task frame in the
 base frame, [ṗ; ω] and [p̈; ω̇] in the base frame. Between knots k and k+1 (duration T):
-- the position is the polynomial of motion_control.trajectory (quintic with velocities and
+- the position is the polynomial of motion_control.core.trajectory (quintic with velocities and
   accelerations, cubic with velocities, non-overshooting cubic Hermite from poses alone);
 - the rotation is R(t) = R_k Exp(r(t)), r a polynomial of the same degree in the tangent space
   at R_k, from r = 0 to r = Log(R_kᵀ R_{k+1}), with ṙ, r̈ matching the knots' angular velocity
@@ -21,9 +21,9 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from motion_control.errors import TrajectoryError
-from motion_control.task_space import so3_right_jacobian_dot
-from motion_control.trajectory import (
+from motion_control.core.errors import TrajectoryError
+from motion_control.core.task_space import so3_right_jacobian_dot
+from motion_control.core.trajectory import (
     check_fields_and_times,
     cubic,
     future_knots,

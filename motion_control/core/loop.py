@@ -6,9 +6,9 @@ import math
 
 import numpy as np
 
-from motion_control.errors import StateError
-from motion_control.guard import DivergenceGuard
-from motion_control.laws.base import ControlLaw
+from motion_control.core.errors import StateError
+from motion_control.core.guard import DivergenceGuard
+from motion_control.core.laws.base import ControlLaw
 
 
 class ControlLoop:
@@ -16,20 +16,20 @@ class ControlLoop:
 
     A non-finite or wrongly-shaped state raises StateError and nothing is commanded; the law's
     state (integrator) is not advanced past that point by the caller. ``saturations`` counts
-    the steps in which at least one joint was clamped. ``guard`` (motion_control.guard) watches
+    the steps in which at least one joint was clamped. ``guard`` (motion_control.core.guard) watches
     every step; once ``guard.reason`` is set the caller stops commanding the law.
     """
 
     def __init__(self, law: ControlLaw, effort_limit: np.ndarray | None = None) -> None:
         self.law = law
         self._torque = law.torque
-        n = law.model.n
+        n = law.robot.n
         self.n = n
         self._shape = (n,)
-        self.set_effort_limit(law.model.effort_limit if effort_limit is None else effort_limit)
+        self.set_effort_limit(law.robot.effort_limit if effort_limit is None else effort_limit)
         self.saturations = 0
         self.steps = 0
-        self.guard = DivergenceGuard(law.model.velocity_limit)
+        self.guard = DivergenceGuard(law.robot.velocity_limit)
 
     def set_effort_limit(self, limit: np.ndarray) -> None:
         """τ_max (n,), all > 0; inf means unlimited."""

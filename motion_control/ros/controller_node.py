@@ -20,10 +20,20 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
-from motion_control import ik, settings
-from motion_control.errors import MotionControlError, StateError
-from motion_control.loop import ControlLoop, check_state
-from motion_control.messages import (
+from motion_control.core import ik, settings
+from motion_control.core.errors import MotionControlError, StateError
+from motion_control.core.loop import ControlLoop, check_state
+from motion_control.core.method1 import Method1
+from motion_control.core.model import RobotModel
+from motion_control.core.robots import BUILTIN_ROBOTS
+from motion_control.core.task_trajectory import (
+    TaskReference,
+    TaskTrajectory,
+    unit_quaternion_matrix,
+    validate_task_points,
+)
+from motion_control.core.trajectory import Point, Reference
+from motion_control.ros.messages import (
     check_frame_id,
     pose_to_se3,
     se3_to_pose,
@@ -31,17 +41,7 @@ from motion_control.messages import (
     task_points,
     trajectory_points,
 )
-from motion_control.method1 import Method1
-from motion_control.model import RobotModel
-from motion_control.robots import BUILTIN_ROBOTS
-from motion_control.ros_run import Throttle
-from motion_control.task_trajectory import (
-    TaskReference,
-    TaskTrajectory,
-    unit_quaternion_matrix,
-    validate_task_points,
-)
-from motion_control.trajectory import Point, Reference
+from motion_control.ros.run import Throttle
 
 THROTTLE = 1.0  # s between repeats of one log line about bad input
 #: the label of the watchdog's safe command (layout.dim[0].label): a realtime sim or a driver
@@ -482,8 +482,8 @@ class ControllerNode(Node):
         conv = Method1(self.model, task.frame, METHOD1_POSTURE_RATE, task.posture,
                        task.damping, task.manipulability_threshold)
         J = conv.jacobian(q)
-        pin.forwardKinematics(self.model.model, conv.d, q, v, np.zeros(self.model.n))
-        drift = pin.getFrameClassicalAcceleration(self.model.model, conv.d, conv.fid,
+        pin.forwardKinematics(self.model.model, conv.data, q, v, np.zeros(self.model.n))
+        drift = pin.getFrameClassicalAcceleration(self.model.model, conv.data, conv.fid,
                                                   pin.LOCAL_WORLD_ALIGNED).vector
         current = (self.model.frame_placement(q, task.frame), J @ v, J @ a + drift)
         traj = TaskTrajectory(points, start, now, current)
@@ -673,7 +673,7 @@ class ControllerNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """``controller`` executable."""
-    from motion_control.ros_run import executor_choice, run
+    from motion_control.ros.run import executor_choice, run
 
     return run([ControllerNode], args, executor=executor_choice(args))
 

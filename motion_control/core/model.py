@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from motion_control.errors import ModelError
-from motion_control.robots import BUILTIN_ROBOTS, builtin_urdf_path, resolve_urdf_path
+from motion_control.core.errors import ModelError
+from motion_control.core.robots import BUILTIN_ROBOTS, builtin_urdf_path, resolve_urdf_path
 
 GRAVITY = 9.81
 

@@ -1,0 +1,100 @@
+"""SE(3) inverse dynamics in the end-effector frame (the lecture's geometric task law)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from motion_control.core.errors import GainError
+from motion_control.core.gains import Gains
+from motion_control.core.laws.base import Integrator, register
+from motion_control.core.laws.task_base import LOCAL, TASK_DIM, TaskConfig, TaskLaw
+from motion_control.core.model import RobotModel
+from motion_control.core.task_space import (
+    cross,
+    manipulability,
+    manipulability_damping,
+    motion_cross,
+    spd_solve,
+)
+
+
+def body_twist(R_d: np.ndarray, V_d: np.ndarray, A_d: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The desired body twist 𝒱_d = [R_dᵀ ṗ_d; R_dᵀ ω_d] and its derivative
+    𝒱̇_d = [R_dᵀ p̈_d − ω_b × v_b; R_dᵀ ω̇_d] (6,) each, from base-frame [ṗ; ω], [p̈; ω̇]."""
+    Vb = V_d.reshape(2, 3).dot(R_d)  # rows (R_dᵀ ṗ)ᵀ, (R_dᵀ ω)ᵀ
+    dVb = A_d.reshape(2, 3).dot(R_d)
+    dVb[0] -= cross(Vb[1], Vb[0])
+    return Vb.ravel(), dVb.ravel()
+
+
+@register
+class SE3InverseDynamics(TaskLaw):
+    """τ = Jᵀ(Λ y + η),  y = d/dt([Ad_{T⁻¹T_d}] 𝒱_d) + K_p X_e + K_v 𝒱_e (+ K_i ∫X_e),
+    X_e = log(T⁻¹ T_d),  𝒱_e = [Ad_{T⁻¹T_d}] 𝒱_d − 𝒱,  all in the EE frame (J the body
+    Jacobian, 𝒱 the body twist).
+
+    d/dt([Ad_{T_e}] 𝒱_d) = [Ad_{T_e}] 𝒱̇_d − ad_𝒱([Ad_{T_e}] 𝒱_d), T_e = T⁻¹T_d.
+    Λ = (J M⁻¹ Jᵀ)⁻¹ and η = Λ(J M⁻¹ h − J̇ q̇) are the task-space inertia and bias, so that
+    𝒱̇ = y. Computed as τ = h + M q̈₀ + JᵀΛ(y − J̇q̇ − J q̈₀): equal to the seed's form when J
+    is square (Jᵀ Λ J M⁻¹ = I); on a redundant arm the extra terms are the null-space posture
+    and the null-space part of h (the elbow's own gravity). Near a singularity
+    Λ = (J M⁻¹ Jᵀ + λ² I)⁻¹.
+    """
+
+    name = "se3_inverse_dynamics"
+
+    def __init__(self, robot: RobotModel, gains: Gains, task: TaskConfig) -> None:
+        super().__init__(robot, gains, task)
+        self.integrates = bool((self.tki > 0).any())
+        if self.integrates:  # per axis s³ + K_d s² + K_p s + K_i: Hurwitz iff K_i < K_p K_v
+            bad = np.flatnonzero(self.tki >= self.tkp * self.tkv)
+            if bad.size:
+                i = int(bad[0])
+                raise GainError(f"se3_inverse_dynamics needs task.ki < task.kp task.kv on every "
+                                f"axis (Routh-Hurwitz); axis {i}: {self.tki[i]:g} >= "
+                                f"{self.tkp[i] * self.tkv[i]:g}")
+        self.integral = Integrator(task.gains.integral_limit)
+
+    def reset(self) -> None:
+        self.integral.reset()
+
+    def torque(self, q, v, T_d, V_d, A_d, dt):
+        T, J, V, drift = self._kinematics(q, v, LOCAL)
+        Vd_b, dVd_b = body_twist(T_d.rotation, V_d, A_d)
+        Te = T.actInv(T_d)
+        Ad = Te.action  # [Ad_{T⁻¹T_d}] (6, 6)
+        X_e = pin.log6(Te).vector
+        adv = Ad.dot(Vd_b)
+        V_e = adv - V
+        y = Ad.dot(dVd_b)
+        y -= motion_cross(V, adv)  # − ad_𝒱 [Ad] 𝒱_d
+        y += self.tkp * X_e
+        y += self.tkv * V_e
+        if self.integrates:
+            y += self.tki * self.integral.add(X_e, dt)
+        self.error, self.error_rate = X_e, V_e
+        y -= drift
+        qdd0 = self._posture_acceleration(q, v)
+        if self.redundant:
+            y -= J.dot(qdd0)
+        JT = J.T
+        w, _ = manipulability(J.dot(JT))
+        lam2 = manipulability_damping(w, self.task.manipulability_threshold, self.task.damping)
+        self.manipulability, self.damping_sq = w, lam2
+        lam_inv = J.dot(pin.computeMinverse(self.model, self.data, q)).dot(JT)  # Λ⁻¹ = J M⁻¹ Jᵀ
+        if lam2 > 0.0:
+            lam_inv += lam2 * np.eye(TASK_DIM)
+        tau = spd_solve(lam_inv, y).dot(J)  # Jᵀ Λ (y − J̇q̇ − J q̈₀)
+        tau += pin.rnea(self.model, self.data, q, v, qdd0)
+        return tau
+
+    def task_dynamics(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(Λ (6, 6), η (6,)) in the EE frame: Λ = (J M⁻¹ Jᵀ)⁻¹, η = Λ(J M⁻¹ h − J̇ q̇)."""
+        _, J, _, drift = self._kinematics(q, v, LOCAL)
+        J, drift = J.copy(), drift.copy()
+        M = pin.crba(self.model, self.data, q)
+        h = pin.nonLinearEffects(self.model, self.data, q, v)
+        Minv_JT = np.linalg.solve(M, J.T)
+        Lam = np.linalg.inv(J @ Minv_JT)
+        return Lam, Lam @ (Minv_JT.T @ h - drift)

@@ -1,0 +1,35 @@
+"""Task-space inverse dynamics with an analytic Jacobian (the lecture's Method 2)."""
+
+from __future__ import annotations
+
+import pinocchio as pin
+
+from motion_control.core.laws.base import register
+from motion_control.core.laws.task_base import LWA, TaskLaw
+
+
+@register
+class TaskInverseDynamics(TaskLaw):
+    """τ = M(q) y + C(q, q̇) q̇ + g(q),  y = J_a⁻¹(ẍ_d + K_v ė + K_p e − J̇_a q̇).
+
+    Computed as y = J_g⁻¹([p̈*; ω̇*] − J̇_g q̇), p̈* = p̈_d + K_v ė_p + K_p e_p and ω̇* the
+    orientation representation's angular acceleration (see motion_control.core.orientation): the
+    same y, since J_a = diag(I, B) J_g. With J_g⁻¹ exact the closed loop is
+    ë + K_v ė + K_p e = 0 in the chosen error coordinates. On a redundant arm
+    y = q̈₀ + J⁺(a − J̇q̇ − J q̈₀): the task exactly, the posture in the null space.
+    """
+
+    name = "task_inverse_dynamics"
+
+    def torque(self, q, v, T_d, V_d, A_d, dt):
+        T, J, V, drift = self._kinematics(q, v, LWA)
+        e, de, b = self.task.orientation.evaluate6(T, V, T_d, V_d, A_d, self.tkp, self.tkv)
+        b -= drift
+        self.error, self.error_rate = e, de
+        if not self.redundant:
+            return pin.rnea(self.model, self.data, q, v, self._solve(J, b))
+        qdd0 = self._posture_acceleration(q, v)
+        b -= J.dot(qdd0)
+        y = self._solve(J, b)
+        y += qdd0
+        return pin.rnea(self.model, self.data, q, v, y)

@@ -1,0 +1,46 @@
+"""Task space PD with gravity compensation (the lecture's task-space Method 2, PD)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from motion_control.core.laws.base import register
+from motion_control.core.laws.task_base import LWA, TaskLaw
+
+
+@register
+class TaskPDGravity(TaskLaw):
+    """τ = J_aᵀ(q)(K_p e − K_v ẋ) + g(q),  e = x_d − x,  ẋ = J_a q̇  (regulation).
+
+    J_a = diag(I, B) J_g with B the orientation representation's rate matrix, so
+    J_aᵀ f = J_gᵀ [f_p; Bᵀ f_R]. The reference twist is not used (the seed's law regulates to a
+    constant pose). On a redundant arm τ += N M q̈₀, N = I − Jᵀ(J Jᵀ + λ²I)⁻¹ J, which does not
+    disturb the task equilibrium (N τ lies in the null space of J).
+    """
+
+    name = "task_pd_gravity"
+
+    def torque(self, q, v, T_d, V_d, A_d, dt):
+        model, data, fid = self.model, self.data, self.fid
+        pin.forwardKinematics(model, data, q, v)
+        T = pin.updateFramePlacement(model, data, fid)
+        pin.computeJointJacobians(model, data)
+        J = pin.getFrameJacobian(model, data, fid, LWA)
+        self.jacobian = J
+        V = pin.getFrameVelocity(model, data, fid, LWA).vector
+        orient = self.task.orientation
+        e, de, _ = orient.evaluate6(T, V, T_d, self._zero6, self._zero6, self.tkp, self.tkv)
+        f = self.tkp * e
+        f += self.tkv * de  # K_p e − K_v ẋ: ė = −ẋ for a constant target
+        f[3:] = orient.rate_matrix(T.rotation, T_d.rotation).T.dot(f[3:])
+        tau = f.dot(J)
+        tau += pin.computeGeneralizedGravity(model, data, q)
+        self.error, self.error_rate = e, de
+        if self.redundant:
+            tau0 = pin.crba(model, data, q).dot(self._posture_acceleration(q, v))
+            tau0 -= self._solve(J, J.dot(tau0))
+            tau += tau0
+        else:
+            self.manipulability = abs(float(np.linalg.det(J)))
+        return tau

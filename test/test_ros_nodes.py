@@ -246,13 +246,16 @@ def test_every_law_switches_through_set_parameters_and_takes_effect(system):
     [
         ({"controller": "pdd"}, "unknown controller 'pdd'"),
         ({"kp": [1.0, 2.0, 3.0]}, "kp has 3 values; give 1 or 7"),
-        ({"kv": [20.0, 20.0, -1.0, 20.0, 20.0, 20.0, 20.0]}, r"kv[2] = -1 is not positive"),
-        ({"kp": float("nan")}, "kp has a non-finite value"),
+        ({"kv": [20.0, 20.0, -1.0, 20.0, 20.0, 20.0, 20.0]}, "kv[2] must be ≥ 0"),
+        # scalars out of the declared range: rclpy refuses them by the descriptor's range
+        ({"kp": float("nan")}, "Parameter kp out of range Min: 0.0"),
         ({"kp": "stiff"}, "kp must be a number or a list"),
         ({"ki": 20000.0, "controller": "pid_inverse_dynamics"}, "Routh-Hurwitz"),
-        ({"natural_frequency": -3.0}, "natural_frequency[0] = -3 is not positive"),
-        ({"effort_limit": [-1.0] * 7}, "effort_limit must be positive"),
-        ({"state_timeout": -1.0}, "state_timeout must be a positive float"),
+        ({"natural_frequency": -3.0}, "Parameter natural_frequency out of range Min: 0.0"),
+        ({"effort_limit": [-1.0] * 7}, "effort_limit[0] must be ≥ 0"),
+        ({"effort_limit": [0.0] + [10.0] * 6}, "effort_limit must be positive (0 alone"),
+        ({"state_timeout": -1.0}, "Parameter state_timeout out of range Min: 0.0"),
+        ({"monitor_every": 0}, "Parameter monitor_every out of range"),
     ],
 )
 def test_bad_parameters_are_refused_with_the_reason_and_tracking_goes_on(system, change,
@@ -689,9 +692,9 @@ def test_a_refused_request_changes_nothing_not_even_monitor_every():
         res = node.set_parameters_atomically([Parameter("monitor_every", value=5),
                                               Parameter("kp", value=[1.0, 2.0])])
         assert not res.successful and "kp has 2 values" in res.reason
-        assert node._monitor_every == 1 and node.get_parameter("monitor_every").value == 1
+        assert node.core.monitor_every == 1 and node.get_parameter("monitor_every").value == 1
         assert node.set_parameters_atomically([Parameter("monitor_every", value=5)]).successful
-        assert node._monitor_every == 5
+        assert node.core.monitor_every == 5
     finally:
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)

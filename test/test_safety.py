@@ -199,10 +199,11 @@ def test_stability_margin_zero_turns_the_check_off_and_a_bad_margin_is_refused()
 
 
 @pytest.mark.parametrize(("values", "message"), [
-    ({"loop_period": -0.001}, "loop_period must be positive"),
+    ({"loop_period": -0.001}, "loop_period must be > 0"),
     ({"loop_period": "fast"}, "loop_period must be a number"),
-    ({"task.method1_rates": "euler"}, "task.method1_rates must be 'analytic' or 'numerical'"),
-    ({"kv": [1.0, 1.0, -1.0, 1.0, 1.0, 1.0, 1.0]}, r"kv\[2\] = -1 is not positive"),
+    ({"task.method1_rates": "euler"}, "task.method1_rates must be one of 'analytic', 'numerical'"),
+    ({"kv": [1.0, 1.0, -1.0, 1.0, 1.0, 1.0, 1.0]},
+     r"kv\[2\] must be ≥ 0 \(N·m·s/rad or 1/s\), got -1.0"),
     ({"natural_frequency": [20.0, 0.0, 20.0, 20.0, 20.0, 20.0, 20.0]},
      r"natural_frequency\[1\] = 0 is not positive"),
 ])

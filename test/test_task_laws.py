@@ -9,11 +9,13 @@ null-space posture on the 7-DoF iiwa and a path through a near-singular configur
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pinocchio as pin
 import pytest
 
-from motion_control.core.errors import GainError, ModelError
+from motion_control.core.errors import GainError, ModelError, MotionControlError
 from motion_control.core.gains import make_gains
 from motion_control.core.laws import make_law
 from motion_control.core.laws.task_base import default_task_config, make_task_gains
@@ -352,14 +354,14 @@ def test_task_law_refusals_name_the_problem():
 @pytest.mark.parametrize(("change", "message"), [
     ({"task_frame": "nope"}, "frame 'nope' is not in the model"),
     ({"task_frame": 3}, "task_frame must be a string"),
-    ({"orientation_error": "rpy"}, "orientation_error must be euler_zyx, axis_angle or quat"),
-    ({"task.euler_method": 3}, "task.euler_method must be 1"),
-    ({"task.error_frame": "tool"}, "task.error_frame must be 'ee' or 'base'"),
+    ({"orientation_error": "rpy"}, "orientation_error must be one of 'axis_angle', 'euler_zyx'"),
+    ({"task.euler_method": 3}, "task.euler_method must be [1, 2]"),
+    ({"task.error_frame": "tool"}, "task.error_frame must be one of 'base', 'ee'"),
     ({"task.kp": [1.0] * 4, "task.natural_frequency": 0.0}, "task.kp has 4 values"),
-    ({"task.natural_frequency": -1.0}, "task.natural_frequency[0] = -1 is not positive"),
+    ({"task.natural_frequency": -1.0}, "task.natural_frequency must be ≥ 0 (rad/s), got -1.0"),
     ({"task.posture": [0.0] * 3}, "task.posture"),
-    ({"task.nullspace_kp": -1.0}, "must be >= 0"),
-    ({"task.damping": -0.1}, "task.damping and task.manipulability_threshold must be >= 0"),
+    ({"task.nullspace_kp": -1.0}, "task.nullspace_kp must be ≥ 0"),
+    ({"task.damping": -0.1}, "task.damping must be ≥ 0, got -0.1"),
     ({"controller": "se3_inverse_dynamics", "task.ki": 1e4}, "Routh-Hurwitz"),
     ({"task.kv": "fast"}, "task.kv must be a number or a list of numbers"),
 ])
@@ -369,7 +371,7 @@ def test_task_settings_are_validated_whatever_the_law(change, message):
 
     model = RobotModel.from_builtin("iiwa")
     values = {"controller": "inverse_dynamics", **change}
-    with pytest.raises(Exception, match=message.replace("[", r"\[").replace("(", r"\(")):
+    with pytest.raises(MotionControlError, match=re.escape(message)):
         settings.build(model, values)
     assert settings.build(model, {"controller": "task_inverse_dynamics"}).law.name == \
         "task_inverse_dynamics"

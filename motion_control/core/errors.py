@@ -23,3 +23,7 @@ class StateError(MotionControlError):
 
 class TrajectoryError(MotionControlError):
     """A trajectory is malformed; it is rejected whole."""
+
+
+class SettingsError(MotionControlError):
+    """A parameter value of the wrong type or meaning."""

@@ -70,7 +70,7 @@ class ControlLoop:
         free = self._free
         guard = self.guard
         if not guard.started:
-            guard.start(self._error_norm(q, q_d))
+            guard.start(self.law.error_norm(q, q_d))
         if max(values) <= free and min(values) >= -free:
             if guard.observe(v.tolist(), False, dt):
                 self._close_window(q, q_d)
@@ -83,20 +83,14 @@ class ControlLoop:
             self._close_window(q, q_d)
         return out
 
-    def _error_norm(self, q: np.ndarray, q_d) -> float:
-        """‖e‖: the joint error, or the task law's pose error (set by its torque call)."""
-        e = self.law.error if self.law.space == "task" else q_d - q
-        return float(np.linalg.norm(e))
-
     def _close_window(self, q: np.ndarray, q_d) -> None:
-        self.guard.close_window(self._error_norm(q, q_d))
+        self.guard.close_window(self.law.error_norm(q, q_d))
 
     def _raise_non_finite(self, q, v, q_d, v_d, a_d) -> None:
         check_state(q, v)
-        for name, x in (("reference position", q_d), ("reference velocity", v_d),
-                        ("reference acceleration", a_d)):
-            if not np.isfinite(getattr(x, "homogeneous", x)).all():  # pin.SE3: task pose
-                raise StateError(f"non-finite {name}; no command computed")
+        bad = self.law.non_finite_reference(q_d, v_d, a_d)
+        if bad:
+            raise StateError(f"non-finite reference {bad}; no command computed")
         raise StateError("the law's torque is not finite (state out of range?); "
                          "no command computed")
 

@@ -12,7 +12,8 @@ from typing import Any
 
 import numpy as np
 
-from motion_control.core.errors import MotionControlError
+from motion_control.core import parameters
+from motion_control.core.errors import SettingsError
 from motion_control.core.gains import make_gains, per_joint
 from motion_control.core.laws import ControlLaw, law_class, make_law
 from motion_control.core.laws.task_base import (
@@ -25,46 +26,11 @@ from motion_control.core.model import Mismatch, RobotModel
 from motion_control.core.orientation import make_orientation_error
 from motion_control.core.stability import check_loop, law_loops, task_inertia_diagonal
 
-#: Defaults of the law parameters. A gain left at 0 is derived from one bandwidth (ω, ζ) and the
-#: model at the configuration the law starts from (see ``derive_joint_gains``); every gain set is
-#: then checked by the sampled-loop stability check (motion_control.core.stability).
-DEFAULTS: dict[str, Any] = {
-    "controller": "inverse_dynamics",
-    "kp": 0.0,  # 0: derived
-    "kv": 0.0,
-    "ki": 0.0,
-    "natural_frequency": 20.0,
-    "damping_ratio": 1.0,
-    "integral_limit": 1.0,
-    "effort_limit": 0.0,  # 0: the URDF limits
-    "approximate.mass_scale": 1.0,
-    "approximate.payload_mass": 0.0,
-    "approximate.payload_link": "",
-    "approximate.drop_coriolis": False,
-    "stale_command": "zero",
-    # task-space laws
-    "task_frame": "",  # "": the built-in robot's end effector, else the model's last frame
-    "orientation_error": "axis_angle",
-    "task.euler_method": 1,
-    "task.error_frame": "base",
-    "task.kp": 0.0,  # 0: derived (task_pd_gravity: from the task-space inertia)
-    "task.kv": 0.0,
-    "task.ki": 0.0,
-    "task.natural_frequency": 10.0,
-    "task.damping_ratio": 1.0,
-    "task.integral_limit": 1.0,
-    "task.nullspace_kp": 25.0,
-    "task.nullspace_kv": 10.0,
-    "task.posture": [],  # []: the configuration the task law starts from
-    "task.damping": 0.05,
-    "task.manipulability_threshold": 0.01,
-    # Method 1 (a task input under a joint law): q̇_d, q̈_d from J⁺ ("analytic") or from
-    # differences of the q_d samples ("numerical")
-    "task.method1_rates": "analytic",
-    # the sampled-loop check: gains times this must still be stable (0: no check)
-    "stability_margin": 2.0,
-    "loop_period": 0.001,  # s, assumed until states flow; then the measured period if larger
-}
+#: Defaults of the law parameters, from their one declaration (core.parameters.LAW). A gain left
+#: at 0 is derived from one bandwidth (ω, ζ) and the model at the configuration the law starts
+#: from (see ``derive_joint_gains``); every gain set is then checked by the sampled-loop
+#: stability check (motion_control.core.stability).
+DEFAULTS: dict[str, Any] = parameters.defaults(parameters.LAW)
 
 #: K_i = INTEGRAL_RATIO ω³ (× M̄ for pid): with K_p = ω², K_v = 2ω the polynomial
 #: s³ + 2ω s² + ω² s + (4/27) ω³ has a double real root at −ω/3 (and −4ω/3): the largest K_i
@@ -80,10 +46,6 @@ PID_INTEGRAL_RATIO = 1.0 / 27.0
 USES_NATURAL_FREQUENCY = {"inverse_dynamics", "approximate_inverse_dynamics",
                           "pid_inverse_dynamics", "task_inverse_dynamics",
                           "se3_inverse_dynamics"}
-
-
-class SettingsError(MotionControlError):
-    """A parameter value of the wrong type or meaning."""
 
 
 @dataclass
@@ -125,22 +87,6 @@ def _fmt(x: np.ndarray) -> str:
     return f"{x[0]:.4g}" if np.all(x == x[0]) else "[" + ", ".join(f"{v:.4g}" for v in x) + "]"
 
 
-def _number(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise SettingsError(f"{name} must be a number, got {value!r}")
-    if not np.isfinite(value):
-        raise SettingsError(f"{name} must be finite, got {value!r}")
-    return float(value)
-
-
-def _numbers(name: str, value: Any) -> Any:
-    """A number or a list of numbers (ints accepted: ``-p kp:=100`` is an integer)."""
-    if isinstance(value, bool | str) or (
-            isinstance(value, list | tuple) and any(isinstance(v, bool | str) for v in value)):
-        raise SettingsError(f"{name} must be a number or a list of numbers, got {value!r}")
-    return value
-
-
 def reference_configuration(model: RobotModel) -> np.ndarray:
     """The configuration gains are derived at before any state is known: 0 clipped into the
     joint limits (n,)."""
@@ -168,7 +114,7 @@ def derive_joint_gains(name: str, M: np.ndarray, omega: np.ndarray, zeta: np.nda
 def _given_or_derived(name: str, value: Any, derived: np.ndarray, n: int,
                       used: set[str]) -> np.ndarray:
     """The gain ``name`` (n,): each entry given, or derived where it is 0 (negative refused)."""
-    given = per_joint(name, _numbers(name, value), n)
+    given = per_joint(name, value, n)
     bad = np.flatnonzero(given < 0)
     if bad.size:
         i = int(bad[0])
@@ -193,20 +139,18 @@ def build(model: RobotModel, values: Mapping[str, Any], q: np.ndarray | None = N
     check = q is not None
     v = {**DEFAULTS, **values}
     name = v["controller"]
-    if not isinstance(name, str):
-        raise SettingsError(f"controller must be a string, got {name!r}")
-    law_class(name)  # UnknownLawError with the list of names
+    if isinstance(name, str):
+        law_class(name)  # UnknownLawError with the list of names
+    parameters.check_all(parameters.LAW, v)  # types, ranges and choices, as declared
     n = model.n
     q = reference_configuration(model) if q is None else np.asarray(q, dtype=float)
-    margin = _number("stability_margin", v["stability_margin"])
+    margin = float(v["stability_margin"])
     if margin != 0 and margin < 1:
         raise SettingsError(f"stability_margin must be >= 1 (0: no check), got {margin:g}")
-    nominal = _number("loop_period", v["loop_period"])
-    if nominal <= 0:
-        raise SettingsError(f"loop_period must be positive (s), got {nominal:g}")
+    nominal = float(v["loop_period"])
     period = nominal if period is None else max(nominal, period)
-    omega_v = _numbers("natural_frequency", v["natural_frequency"])
-    zeta_v = _numbers("damping_ratio", v["damping_ratio"])
+    omega_v = v["natural_frequency"]
+    zeta_v = v["damping_ratio"]
     # checked whatever the law, so a later switch cannot fail on them
     make_gains(n, natural_frequency=omega_v, damping_ratio=zeta_v)
     omega = per_joint("natural_frequency", omega_v, n)
@@ -226,8 +170,8 @@ def build(model: RobotModel, values: Mapping[str, Any], q: np.ndarray | None = N
         derived.discard("ki")
     gains = make_gains(n, kp=gains["kp"], kv=gains["kv"], ki=gains["ki"],
                        damping_ratio=zeta_v,
-                       integral_limit=_numbers("integral_limit", v["integral_limit"]))
-    limit_value = _numbers("effort_limit", v["effort_limit"])
+                       integral_limit=v["integral_limit"])
+    limit_value = v["effort_limit"]
     if np.size(limit_value) == 1 and float(np.ravel(limit_value)[0]) == 0:
         limit = model.effort_limit.copy()
     else:
@@ -235,29 +179,19 @@ def build(model: RobotModel, values: Mapping[str, Any], q: np.ndarray | None = N
         if (limit <= 0).any():
             raise SettingsError(f"effort_limit must be positive (0 alone: the URDF's), got "
                                 f"{limit.tolist()}")
-    if not isinstance(v["approximate.payload_link"], str):
-        raise SettingsError("approximate.payload_link must be a string")
-    if not isinstance(v["approximate.drop_coriolis"], bool):
-        raise SettingsError("approximate.drop_coriolis must be true or false")
     mismatch = Mismatch(
-        mass_scale=_number("approximate.mass_scale", v["approximate.mass_scale"]),
-        payload_mass=_number("approximate.payload_mass", v["approximate.payload_mass"]),
+        mass_scale=float(v["approximate.mass_scale"]),
+        payload_mass=float(v["approximate.payload_mass"]),
         payload_link=v["approximate.payload_link"],
         drop_coriolis=v["approximate.drop_coriolis"],
     )
-    if v["stale_command"] not in ("zero", "gravity"):
-        raise SettingsError(f"stale_command must be 'zero' or 'gravity', got "
-                            f"{v['stale_command']!r}")
     task = task_config(model, v, name, q, derived)
     law = make_law(name, model, gains, mismatch=mismatch, task=task)
     if margin and check:
         for loop in law_loops(law, q, derived):
             check_loop(loop, period, margin, name)
-    rates = v["task.method1_rates"]
-    if rates not in ("analytic", "numerical"):
-        raise SettingsError(f"task.method1_rates must be 'analytic' or 'numerical', got "
-                            f"{rates!r}")
-    return Built(law, limit, v["stale_command"], derived, q.copy(), period, task, rates)
+    return Built(law, limit, v["stale_command"], derived, q.copy(), period, task,
+                 v["task.method1_rates"])
 
 
 def task_config(model: RobotModel, v: Mapping[str, Any], name: str,
@@ -271,20 +205,12 @@ def task_config(model: RobotModel, v: Mapping[str, Any], name: str,
     """
     q = reference_configuration(model) if q is None else q
     derived = set() if derived is None else derived
-    frame = v["task_frame"]
-    if not isinstance(frame, str):
-        raise SettingsError(f"task_frame must be a string, got {frame!r}")
-    frame = frame or model.default_task_frame
+    frame = v["task_frame"] or model.default_task_frame
     model.frame_id(frame)  # ModelError naming the frames
-    for key in ("orientation_error", "task.error_frame"):
-        if not isinstance(v[key], str):
-            raise SettingsError(f"{key} must be a string, got {v[key]!r}")
     method = v["task.euler_method"]
-    if isinstance(method, bool) or not isinstance(method, int):
-        raise SettingsError(f"task.euler_method must be 1 or 2, got {method!r}")
     orientation = make_orientation_error(v["orientation_error"], method, v["task.error_frame"])
-    omega_v = _numbers("task.natural_frequency", v["task.natural_frequency"])
-    zeta_v = _numbers("task.damping_ratio", v["task.damping_ratio"])
+    omega_v = v["task.natural_frequency"]
+    zeta_v = v["task.damping_ratio"]
     make_task_gains(natural_frequency=omega_v, damping_ratio=zeta_v)
     omega = per_joint("task.natural_frequency", omega_v, TASK_DIM)
     zeta = per_joint("task.damping_ratio", zeta_v, TASK_DIM)
@@ -300,20 +226,17 @@ def task_config(model: RobotModel, v: Mapping[str, Any], name: str,
         tkp, tkv = dkp, dkv
         derived |= {"task.kp", "task.kv"}
     gains = make_task_gains(
-        kp=tkp, kv=tkv, ki=_numbers("task.ki", v["task.ki"]), damping_ratio=zeta_v,
-        integral_limit=_numbers("task.integral_limit", v["task.integral_limit"]))
+        kp=tkp, kv=tkv, ki=v["task.ki"], damping_ratio=zeta_v,
+        integral_limit=v["task.integral_limit"])
     n = model.n
-    nkp, nkv = make_nullspace_gains(_numbers("task.nullspace_kp", v["task.nullspace_kp"]),
-                                    _numbers("task.nullspace_kv", v["task.nullspace_kv"]), n)
-    posture_value = _numbers("task.posture", v["task.posture"])
+    nkp, nkv = make_nullspace_gains(v["task.nullspace_kp"],
+                                    v["task.nullspace_kv"], n)
+    posture_value = v["task.posture"]
     posture = None
     if np.size(posture_value):
         posture = per_joint("task.posture", posture_value, n)
         if np.size(posture_value) != n:
             raise SettingsError(f"task.posture needs {n} joint positions, got {posture_value!r}")
-    damping = _number("task.damping", v["task.damping"])
-    threshold = _number("task.manipulability_threshold", v["task.manipulability_threshold"])
-    if damping < 0 or threshold < 0:
-        raise SettingsError(f"task.damping and task.manipulability_threshold must be >= 0, got "
-                            f"{damping} and {threshold}")
+    damping = float(v["task.damping"])
+    threshold = float(v["task.manipulability_threshold"])
     return TaskConfig(frame, gains, orientation, nkp, nkv, posture, damping, threshold)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
-from builtin_interfaces.msg import Time
+from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import Pose, Twist
 from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
@@ -13,9 +13,14 @@ from motion_control.core.task_trajectory import TaskPoint, unit_quaternion_matri
 from motion_control.core.trajectory import Point
 
 
-def stamp_to_sec(stamp: Time) -> float:
-    """A builtin_interfaces/Time as seconds."""
+def stamp_to_sec(stamp: Time | Duration) -> float:
+    """A builtin_interfaces/Time (or Duration) as seconds."""
     return stamp.sec + stamp.nanosec * 1e-9
+
+
+def stamp_to_ns(stamp: Time) -> int:
+    """A builtin_interfaces/Time as integer nanoseconds (exact: the lockstep answer label)."""
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
 def sec_to_stamp(t: float) -> Time:
@@ -27,7 +32,7 @@ def sec_to_stamp(t: float) -> Time:
 def trajectory_points(msg: JointTrajectory) -> list[Point]:
     """The message's points as Points (validation happens in trajectory.validate)."""
     return [Point(p.positions, p.velocities, p.accelerations,
-                  p.time_from_start.sec + p.time_from_start.nanosec * 1e-9) for p in msg.points]
+                  stamp_to_sec(p.time_from_start)) for p in msg.points]
 
 
 def pose_to_se3(pose: Pose, where: str = "pose") -> pin.SE3:
@@ -52,19 +57,9 @@ def _twist(t: Twist) -> list[float]:
     return [t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z]
 
 
-def check_frame_id(frame_id: str, base: str) -> None:
-    """Poses must be in the model's base frame ("" means it)."""
-    if frame_id not in ("", base):
-        raise TrajectoryError(f"header.frame_id {frame_id!r} is not the model's base frame "
-                              f"{base!r}; poses must be given in it")
-
-
-def task_points(msg: MultiDOFJointTrajectory, task_frame: str) -> list[TaskPoint]:
-    """The points of a MultiDOFJointTrajectory for the one frame ``task_frame``: transforms,
-    and velocities/accelerations (empty: not given) as TaskPoints (validated later, whole)."""
-    if list(msg.joint_names) != [task_frame]:
-        raise TrajectoryError(f"joint_names {list(msg.joint_names)} must be exactly "
-                              f"[{task_frame!r}], the task_frame")
+def task_points(msg: MultiDOFJointTrajectory) -> list[TaskPoint]:
+    """The points of a MultiDOFJointTrajectory of one frame: transforms, and
+    velocities/accelerations (empty: not given) as TaskPoints (validated later, whole)."""
     points = []
     for i, p in enumerate(msg.points):
         if len(p.transforms) != 1 or len(p.velocities) > 1 or len(p.accelerations) > 1:
@@ -76,5 +71,5 @@ def task_points(msg: MultiDOFJointTrajectory, task_frame: str) -> list[TaskPoint
             [tr.x, tr.y, tr.z], [r.x, r.y, r.z, r.w],
             _twist(p.velocities[0]) if p.velocities else (),
             _twist(p.accelerations[0]) if p.accelerations else (),
-            p.time_from_start.sec + p.time_from_start.nanosec * 1e-9))
+            stamp_to_sec(p.time_from_start)))
     return points

@@ -55,6 +55,18 @@ class ControlLaw:
                a_d: np.ndarray, dt: float) -> np.ndarray:
         raise NotImplementedError
 
+    def error_norm(self, q: np.ndarray, q_d: np.ndarray) -> float:
+        """‖e‖ = ‖q_d − q‖, what the divergence guard watches."""
+        return float(np.linalg.norm(q_d - q))
+
+    @staticmethod
+    def non_finite_reference(q_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray) -> str:
+        """The name of the first non-finite part of the reference, or ""."""
+        for name, x in (("position", q_d), ("velocity", v_d), ("acceleration", a_d)):
+            if not np.isfinite(x).all():
+                return name
+        return ""
+
 
 class Integrator:
     """∫e dt by forward Euler, each entry clamped to ±limit (anti-windup)."""

@@ -133,6 +133,22 @@ class TaskLaw(ControlLaw):
         self._zero = np.zeros(model.n)
         self._zero6 = np.zeros(TASK_DIM)
 
+    def torque(self, q: np.ndarray, v: np.ndarray, T_d: pin.SE3, V_d: np.ndarray,
+               A_d: np.ndarray, dt: float) -> np.ndarray:
+        raise NotImplementedError
+
+    def error_norm(self, q: np.ndarray, T_d: pin.SE3) -> float:
+        """‖[e_p; e_R]‖ of the last torque() call (the task error)."""
+        return float(np.linalg.norm(self.error))
+
+    @staticmethod
+    def non_finite_reference(T_d: pin.SE3, V_d: np.ndarray, A_d: np.ndarray) -> str:
+        """The name of the first non-finite part of the task reference, or ""."""
+        for name, x in (("pose", T_d.homogeneous), ("twist", V_d), ("acceleration", A_d)):
+            if not np.isfinite(x).all():
+                return name
+        return ""
+
     def hold_posture(self, q: np.ndarray) -> None:
         """Make q (n,) the null-space posture unless ``task.posture`` fixed one."""
         if not self._posture_given:

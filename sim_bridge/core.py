@@ -1,0 +1,220 @@
+"""The simulator's behaviour without ROS: which URDF to load, and the lockstep / realtime
+protocol around a pybullet World. The node (sim_bridge.node) publishes what this decides.
+
+``lockstep``: state k is offered; the command answering it (its label names state k) steps
+the world and offers k + 1. The controller watchdog's ``safe_command`` never steps it: the
+state is offered again. Without any answer the state is re-offered, never stepped past.
+``realtime``: a thread steps at absolute deadlines with the last command held, zero torque
+after ``command_timeout``, the joints braked until the first command.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from collections import deque
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from motion_control.core import parameters
+from motion_control.core.robots import BUILTIN_ROBOTS, builtin_urdf_path, resolve_urdf_path
+from motion_control.core.throttle import Throttle
+from sim_bridge.parameters import SIM
+from sim_bridge.world import CommandError, World, WorldConfig, loadable_urdf
+
+SAFE_LABEL = "safe_command"  # motion_controller's watchdog command (layout.dim[0].label)
+ANSWER_LABEL = "answers "  # motion_controller's answers name their state: "answers <stamp ns>"
+STARTUP_REOFFER = 0.5  # s: lockstep, until a first command, the state is offered this often
+
+
+def _effort_limit(value):
+    """The sim's actuator limit: 0 (the default) the URDF's, inf none, else the values."""
+    if np.size(value) == 1:
+        x = float(np.ravel(value)[0])
+        if x == 0:
+            return "urdf"
+        if x == np.inf:
+            return None
+    return value
+
+
+def load_world(values: Mapping[str, Any], log) -> tuple[World, str, Any]:
+    """(world, what was loaded, a temporary directory to clean up or None) from the node's
+    parameters: robot_description, else urdf_path, else the built-in ``robot``. ValueError
+    naming the parameter to change."""
+    v = {**parameters.defaults(SIM), **values}
+    parameters.check_all(SIM, v)
+    joints, tmp = list(v["joints"]), None
+    if v["robot_description"].strip():  # the ROS convention, as the controller reads it
+        try:
+            text, missing = loadable_urdf(v["robot_description"])
+        except Exception as exc:  # noqa: BLE001 - xml.etree's ParseError and friends
+            raise ValueError(f"robot_description is not a URDF: {exc}") from None
+        if missing:
+            log.info(f"robot_description: {len(missing)} mesh file(s) not found here (e.g. "
+                     f"{missing[0]}); simulated without that geometry, the dynamics come from "
+                     f"the URDF's inertias")
+        tmp = tempfile.TemporaryDirectory(prefix="sim_bridge_")
+        urdf = str(Path(tmp.name) / "robot_description.urdf")
+        Path(urdf).write_text(text)
+        what = "robot_description"
+    elif v["urdf_path"]:
+        urdf = what = str(resolve_urdf_path(v["urdf_path"]))
+    elif v["robot"] in BUILTIN_ROBOTS:
+        urdf, what = str(builtin_urdf_path(v["robot"])), v["robot"]
+        joints = joints or list(BUILTIN_ROBOTS[v["robot"]].joints)
+    else:
+        raise ValueError(f"unknown robot {v['robot']!r}; built-in robots are "
+                         f"{sorted(BUILTIN_ROBOTS)} (or set urdf_path)")
+    q0 = v["initial_positions"]
+    try:
+        world = World(WorldConfig(
+            urdf_path=urdf, joints=joints, time_step=v["time_step"],
+            initial_positions=[] if np.size(q0) == 1 and np.ravel(q0)[0] == 0 else q0,
+            viscous_friction=v["viscous_friction"], coulomb_friction=v["coulomb_friction"],
+            disturbance=v["disturbance"], payload_mass=v["payload_mass"],
+            payload_link=v["payload_link"], effort_limit=_effort_limit(v["effort_limit"]),
+            position_noise=v["position_noise"], velocity_noise=v["velocity_noise"],
+            seed=v["seed"]))
+    except Exception as exc:  # noqa: BLE001 - pybullet raises plain errors
+        if tmp is not None:
+            tmp.cleanup()
+        raise ValueError(f"cannot simulate {what}: {exc}") from None
+    return world, what, tmp
+
+
+class SimCore:
+    """The protocol around ``world``. ``offer(reoffer)`` is the node's publish of the state
+    (and /clock unless a re-offer); ``subscribers()`` counts /joint_states readers."""
+
+    def __init__(self, world: World, values: Mapping[str, Any], log,
+                 offer: Callable[[bool], None], subscribers: Callable[[], int]) -> None:
+        v = {**parameters.defaults(SIM), **values}
+        self.world = world
+        self.log = log
+        self._bad_input = Throttle(log, 1.0)
+        self.mode = v["mode"]
+        self.command_timeout = v["command_timeout"]
+        self.lockstep_timeout = v["lockstep_timeout"]
+        # lockstep: no step until this many readers listen to /joint_states (a recorder
+        # attached before the run starts, as a paused simulator would wait)
+        self.wait_for_subscribers = int(v["wait_for_subscribers"])
+        self._offer, self._subscribers = offer, subscribers
+        self.last_command: np.ndarray | None = None
+        self._last_cmd_wall = -np.inf
+        self.awaiting_since: float | None = None
+        self._timed_out = False
+        self.rejected = 0
+        self.reoffers = 0  # lockstep: states offered again (a watchdog's safe command, a timeout)
+        self.late_answers = 0  # lockstep: answers to a state already stepped past, ignored
+        self.late_steps = 0  # realtime: periods stepped late, caught up with the held command
+        self.missed = 0  # realtime: steps taken before the answer to the previous state came
+        self.steps_published = 0
+        self._t_state_wall = 0.0
+        self._answered = True
+        self.latency_us: deque[float] = deque(maxlen=20000)
+
+    def __repr__(self) -> str:
+        return f"SimCore({self.mode}, t = {self.world.time:.3f} s, {self.world.steps} steps)"
+
+    def offered(self, reoffer: bool) -> None:
+        """The node has just published the state: latency and answers count from a first
+        offer, not from a re-offer of the same state."""
+        self.awaiting_since = time.perf_counter()
+        if not reoffer:
+            self._t_state_wall = self.awaiting_since
+            self._answered = False
+            self.steps_published += 1
+
+    def start(self) -> None:
+        """The first offer; lockstep offers it twice: a controller knows the plant waits."""
+        self._offer(False)
+        if self.mode == "lockstep":
+            self._offer(True)
+
+    def on_command(self, label: str, data) -> None:
+        """A command (its layout label, its torques in ``joints`` order)."""
+        if self.mode == "lockstep":
+            if label == SAFE_LABEL:
+                # the controller's watchdog: it has not seen our state. The plant waits (it is
+                # paused, not moving): offer the state again instead of stepping on zero torque.
+                if self.awaiting_since is not None:
+                    self.reoffers += 1
+                    self._offer(True)
+                return
+            if label.startswith(ANSWER_LABEL) and label[len(ANSWER_LABEL):] != str(
+                    self.world.time_ns):
+                self.late_answers += 1  # answers a state already stepped past: not ours now
+                return
+        try:
+            tau = self.world.check_command(data)
+        except CommandError as exc:
+            self.rejected += 1
+            self._bad_input.warn(f"command rejected, not applied: {exc}")
+            return
+        if self.mode == "lockstep" and self.wait_for_subscribers and \
+                self._subscribers() < self.wait_for_subscribers:
+            return  # still waiting for listeners: state 0 is offered again by the timer
+        self.wait_for_subscribers = 0
+        self.last_command = tau
+        self._last_cmd_wall = time.perf_counter()
+        if not self._answered:
+            self._answered = True
+            self.latency_us.append((self._last_cmd_wall - self._t_state_wall) * 1e6)
+        if self.mode == "lockstep" and self.awaiting_since is not None:
+            self.awaiting_since = None
+            if self._timed_out:
+                self._timed_out = False
+                self.log.info("commands are back: lockstep resumes")
+            self.world.step_checked(tau)
+            self._offer(False)
+
+    def check_lockstep(self) -> None:
+        """Lockstep timer: no answer for a while → offer the state again (never step)."""
+        since = self.awaiting_since
+        wait = STARTUP_REOFFER if self.last_command is None else self.lockstep_timeout
+        if since is None or time.perf_counter() - since < wait:
+            return
+        if self.last_command is not None and not self._timed_out:
+            self._timed_out = True
+            self.log.warning(f"no command within lockstep_timeout = {self.lockstep_timeout} s: "
+                             f"paused, offering the state again until a controller answers")
+        self.reoffers += 1
+        if self.last_command is None:  # never answered: a fresh offer (latency counts from
+            self._offer(False)  # it), twice, as the first
+        self._offer(True)
+
+    def tick_realtime(self) -> None:
+        """One period: the last command held (zero after command_timeout), one step, state."""
+        now = time.perf_counter()
+        if not self._answered and self.last_command is not None:
+            self.missed += 1
+        if now - self._last_cmd_wall <= self.command_timeout:
+            if self._timed_out:
+                self._timed_out = False
+                self.log.info("commands are back")
+            self.world.step_checked(self.last_command)
+        elif self.last_command is None:
+            self.world.idle_step()  # brakes on until the first command arrives
+        else:
+            if not self._timed_out:
+                self._timed_out = True
+                self.log.warning(f"no command for {self.command_timeout} s: zero torque")
+            self.world.step_checked(np.zeros(self.world.n))
+        self._offer(False)
+
+    def diagnostics(self) -> dict[str, str]:
+        """The simulator's health: steps, rejected commands, realtime misses and latency."""
+        lat = list(self.latency_us)
+
+        def pct(q):
+            return f"{np.percentile(lat, q):.1f}" if lat else "nan"
+
+        return {"mode": self.mode, "sim_time": f"{self.world.time:.3f}",
+                "steps": str(self.world.steps), "commands_rejected": str(self.rejected),
+                "reoffers": str(self.reoffers), "late_answers": str(self.late_answers),
+                "missed_periods": str(self.missed), "late_steps": str(self.late_steps),
+                "latency_us_median": pct(50), "latency_us_p99": pct(99)}

@@ -13,9 +13,10 @@ import numpy as np
 
 from motion_control.core.method1 import Method1
 from motion_control.core.model import RobotModel
+from motion_control.core.robots import BUILTIN_ROBOTS
 
 FRAME = "lbr_iiwa_link_7"
-Q0 = np.array([0.0, 0.5, 0.0, -1.0, 0.0, 0.8, 0.0])
+Q0 = np.array(BUILTIN_ROBOTS["iiwa"].home)
 
 
 def pink_solve(model, T_d, q0, tol=1e-6, max_iter=200):

@@ -20,12 +20,13 @@ from motion_control.core.laws.task_base import default_task_config
 from motion_control.core.loop import ControlLoop
 from motion_control.core.method1 import Method1
 from motion_control.core.model import RobotModel
+from motion_control.core.robots import BUILTIN_ROBOTS
 from motion_control.core.task_trajectory import TaskPoint, TaskTrajectory
 from motion_control.core.trajectory import Point, Reference
 from sim_bridge.closed_loop import task_circle
 
 FRAME = "lbr_iiwa_link_7"
-Q0 = np.array([0.0, 0.5, 0.0, -1.0, 0.0, 0.8, 0.0])
+Q0 = np.array(BUILTIN_ROBOTS["iiwa"].home)
 
 
 def per_call_us(fn, args, rounds=5) -> float:

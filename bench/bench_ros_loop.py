@@ -21,12 +21,12 @@ from motion_control.core.gains import make_gains
 from motion_control.core.laws import make_law
 from motion_control.core.loop import ControlLoop
 from motion_control.core.model import RobotModel
-from motion_control.core.robots import builtin_urdf_path, config_dir
+from motion_control.core.robots import BUILTIN_ROBOTS, builtin_urdf_path, config_dir
 from sim_bridge.closed_loop import constant, run
 from sim_bridge.world import World, WorldConfig
 
 HERE = Path(__file__).resolve().parent
-Q0 = np.array([0.0, 0.5, 0.0, -1.0, 0.0, 0.8, 0.0])
+Q0 = np.array(BUILTIN_ROBOTS["iiwa"].home)
 
 
 def no_ros_rate(seconds: float) -> float:

@@ -21,11 +21,14 @@ from pathlib import Path
 
 import numpy as np
 
+from motion_control.core.robots import BUILTIN_ROBOTS
+from motion_control.ros.messages import stamp_to_sec
+
 LAWS = ["inverse_dynamics", "pd_plus", "pd_feedforward", "pid_inverse_dynamics",
         "task_inverse_dynamics", "pd_gravity"]
 TASK_LAWS = {"task_inverse_dynamics"}
 JOINTS = [f"lbr_iiwa_joint_{i}" for i in range(1, 8)]
-Q0 = np.array([0.0, 0.5, 0.0, -1.0, 0.0, 0.8, 0.0])
+Q0 = np.array(BUILTIN_ROBOTS["iiwa"].home)
 FRAME, BASE = "lbr_iiwa_link_7", "lbr_iiwa_link_0"
 PARAMS = Path(__file__).resolve().parent.parent / "config" / "iiwa.yaml"
 WARMUP = 5.0  # s of sim time before the memory baseline (imports, DDS, buffers filling)
@@ -146,7 +149,7 @@ def run(sim_seconds: float, realtime: bool, seed: int = 1, log_dir: Path | None 
     state = {"t": -1.0, "q": Q0.copy(), "joint_err": 0.0, "task_err": 0.0, "missed": 0}
 
     def on_state(m):
-        state["t"] = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+        state["t"] = stamp_to_sec(m.header.stamp)
         state["q"] = np.array(m.position[:7])
 
     def on_error(m):

@@ -2,7 +2,11 @@
 <!-- The seed's pendulum: a point mass m = 1 kg at the tip of a massless link of length l = 1 m,
      a revolute joint about y. theta = 0 hangs straight down, so m l^2 theta_dd + m g l sin(theta) = tau. -->
 <robot name="pendulum">
-  <link name="base"/>
+  <!-- base and tip carry an explicit zero inertial: without one pybullet gives a link 1 kg and
+       a unit inertia (its importer's default), which made the simulated pendulum 2 kg -->
+  <link name="base">
+    <inertial><mass value="0"/><inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial>
+  </link>
   <joint name="pendulum_joint" type="revolute">
     <parent link="base"/>
     <child link="bob"/>
@@ -22,5 +26,7 @@
     <child link="tip"/>
     <origin xyz="0 0 -1.0" rpy="0 0 0"/>
   </joint>
-  <link name="tip"/>
+  <link name="tip">
+    <inertial><mass value="0"/><inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial>
+  </link>
 </robot>

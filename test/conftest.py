@@ -11,9 +11,10 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
 
 from motion_control.core.model import RobotModel  # noqa: E402
+from motion_control.core.robots import BUILTIN_ROBOTS
 
 # A configuration of the iiwa away from singularities and joint limits, with real gravity load.
-IIWA_Q0 = np.array([0.0, 0.5, 0.0, -1.0, 0.0, 0.8, 0.0])
+IIWA_Q0 = np.array(BUILTIN_ROBOTS["iiwa"].home)
 
 
 @pytest.fixture(scope="session")
@@ -33,3 +34,14 @@ def no_process_left_behind():
     from ros_helpers import kill_all
 
     kill_all()
+
+
+@pytest.fixture
+def system(tmp_path, request):
+    """sim + controller processes (params: test/data/iiwa_explicit_gains.yaml) and a probe;
+    ``@pytest.mark.system_args(sim_args=..., ctl_args=..., params=...)`` changes them."""
+    from ros_helpers import System
+
+    marker = request.node.get_closest_marker("system_args")
+    with System(tmp_path, **(marker.kwargs if marker else {})) as s:
+        yield s

@@ -286,7 +286,9 @@ def test_report_writes_plots_and_a_table_per_law(tmp_path):
         assert (out / name).stat().st_size > 1000 or name == "report.md"
     rows = [r for r in table.splitlines() if r.startswith("| p")]
     assert [r.split("|")[1].strip() for r in rows] == ["pid", "pd_plus"]
-    assert "pid" in (out / "report.md").read_text()
+    md = (out / "report.md").read_text()
+    assert [r.split("|")[1].strip() for r in md.splitlines() if r.startswith("| p")] == \
+        ["pid", "pd_plus"]  # the file holds the same per-law rows, not just the bag's name
     buf = io.BytesIO((out / "joints.png").read_bytes())
     assert buf.read(8) == b"\x89PNG\r\n\x1a\n"
 

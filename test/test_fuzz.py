@@ -11,7 +11,6 @@ batches a valid trajectory (or target pose) is still followed. Seeded (derandomi
 from __future__ import annotations
 
 import math
-import signal
 
 import numpy as np
 import pinocchio as pin
@@ -31,7 +30,7 @@ from trajectory_msgs.msg import (
 
 from motion_control.core.model import RobotModel
 
-from test_ros_nodes import JOINTS, Q0, System
+from ros_helpers import JOINTS, PROBE_LABEL, Q0, System, probe_command
 
 pytestmark = pytest.mark.timeout(300)
 
@@ -109,7 +108,7 @@ def poses(draw):
 
 
 def commands():
-    return st.builds(Float64MultiArray, data=vectors)
+    return st.builds(probe_command, vectors)
 
 
 def valid_trajectory(goal: np.ndarray) -> JointTrajectory:
@@ -123,7 +122,6 @@ class FuzzSystem(System):
 
     def __init__(self, tmp_path):
         self.over_limit = 0
-        self.fuzz_commands: set[str] = set()
         super().__init__(tmp_path)
         n = self.probe.node
         self.pubs = {
@@ -136,20 +134,16 @@ class FuzzSystem(System):
         }
 
     def _on_cmd(self, msg):
+        mine = msg.layout.dim and msg.layout.dim[0].label == PROBE_LABEL
         data = list(msg.data)
-        key = repr(data)
-        if key in self.fuzz_commands:
-            self.own_bad.add(key)
-        elif len(data) == 7 and any(abs(x) > lim + 1e-9 for x, lim in zip(data, LIMIT,
-                                                                           strict=True)):
+        if not mine and len(data) == 7 and any(abs(x) > lim + 1e-9 for x, lim in zip(
+                data, LIMIT, strict=True)):
             self.over_limit += 1
         super()._on_cmd(msg)
 
     def publish_batch(self, batch) -> None:
         """Publish (kind, message) pairs about 1 ms apart (spinning the probe in between)."""
         for kind, msg in batch:
-            if kind == "command":
-                self.fuzz_commands.add(repr([float(x) for x in msg.data]))
             self.pubs[kind].publish(msg)
             self.probe.executor.spin_once(timeout_sec=0.001)
 
@@ -161,15 +155,12 @@ class FuzzSystem(System):
 
 @pytest.fixture(scope="module")
 def fuzz(tmp_path_factory):
-    s = FuzzSystem(tmp_path_factory.mktemp("fuzz"))
-    s.wait_sim_time(0.2)
-    s.probe.wait_for(lambda: all(p.get_subscription_count() > 0 for p in s.pubs.values()), 20,
-                     "the nodes to subscribe to every fuzzed topic")
-    s.probe.spin_for(0.5)  # readers can match writers after writers see readers: settle
-    yield s
-    for name, (code, out) in s.close().items():
-        assert "Traceback" not in out, f"{name}:\n{out}"
-        assert code in (0, -signal.SIGKILL), f"{name} exited {code}:\n{out}"
+    with FuzzSystem(tmp_path_factory.mktemp("fuzz")) as s:
+        s.wait_sim_time(0.2)
+        s.probe.wait_for(lambda: all(p.get_subscription_count() > 0 for p in s.pubs.values()),
+                         20, "the nodes to subscribe to every fuzzed topic")
+        s.probe.spin_for(0.5)  # readers can match writers after writers see readers: settle
+        yield s
 
 
 def joint_batches():

@@ -21,9 +21,7 @@ from motion_control.core.trajectory import Point, Reference
 from sim_bridge.closed_loop import task_circle
 from sim_bridge.world import World, WorldConfig
 
-START = {"iiwa": [0.0, 0.5, 0.0, -1.0, 0.0, 0.8, 0.0],
-         "panda": [0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8],
-         "xarm6": [0.0, 0.2, -1.6, 0.0, 1.2, 0.0]}
+START = {name: list(BUILTIN_ROBOTS[name].home) for name in ("iiwa", "panda", "xarm6")}
 MODELS = {name: RobotModel.from_builtin(name) for name in START}
 H = 1e-3
 

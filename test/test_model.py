@@ -9,7 +9,7 @@ import pytest
 
 from motion_control.core.errors import ModelError
 from motion_control.core.model import Mismatch, RobotModel
-from motion_control.core.robots import builtin_urdf_path
+from motion_control.core.robots import BUILTIN_ROBOTS, builtin_urdf_path
 from sim_bridge.world import World, WorldConfig
 
 TOL = 1e-9
@@ -181,7 +181,7 @@ def test_world_injections_are_what_they_say(iiwa):
     """Friction, disturbance and effort limit act as τ_joint = clamp(τ) + τ_d − b q̇ − f_c sign(q̇);
     sensor noise is seeded and of the configured size."""
     urdf = str(builtin_urdf_path("iiwa"))
-    q = np.array([0.0, 0.5, 0.0, -1.0, 0.0, 0.8, 0.0])
+    q = np.array(BUILTIN_ROBOTS["iiwa"].home)
     v = np.array([0.5, -0.4, 0.3, 0.2, -0.6, 0.7, -0.8])
     tau = np.array([100.0, -400.0, 5.0, 350.0, 1.0, -2.0, 0.1])
     b, fc, td, lim = 0.8, 0.3, np.array([1.0, 2.0, -1.0, 0.5, 0.0, 0.1, -0.2]), 300.0

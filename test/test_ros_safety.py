@@ -11,8 +11,7 @@ from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 
-from ros_helpers import CONFIG, Proc
-from test_ros_nodes import Q0, System
+from ros_helpers import CONFIG, Q0, Proc, System
 
 pytestmark = pytest.mark.timeout(180)
 
@@ -21,10 +20,8 @@ pytestmark = pytest.mark.timeout(180)
 def defaults(tmp_path):
     """sim + controller with config/iiwa.yaml: robot, start pose and sim time, nothing else."""
     s = System(tmp_path, params=CONFIG / "iiwa.yaml")
-    yield s
-    for name, (code, out) in s.close().items():
-        assert "Traceback" not in out, f"{name}:\n{out}"
-        assert code == 0, f"{name} exited {code}:\n{out}"
+    with s:
+        yield s
 
 
 def double_array(name, values):

@@ -15,7 +15,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectory
 
 from motion_control.core.model import RobotModel
 
-from test_ros_nodes import JOINTS, System, stamp
+from ros_helpers import JOINTS, System, stamp
 
 pytestmark = pytest.mark.timeout(180)
 
@@ -83,10 +83,8 @@ def task_trajectory(poses, times, frame=FRAME, frame_id=BASE) -> MultiDOFJointTr
 @pytest.fixture
 def task_system(tmp_path):
     s = TaskSystem(tmp_path)
-    yield s
-    for name, (code, out) in s.close().items():
-        assert "Traceback" not in out, f"{name}:\n{out}"
-        assert code == 0, f"{name} exited {code}:\n{out}"
+    with s:
+        yield s
 
 
 def test_target_pose_and_task_trajectory_are_followed(task_system):
@@ -117,7 +115,8 @@ def test_target_pose_and_task_trajectory_are_followed(task_system):
     s.wait_sim_time(t + 2.5)
     moving = [e for e in s.task_errors if t < stamp(e) < t + 2.0]
     assert len(moving) > 300
-    assert max(np.abs(e.position[:3]).max() for e in moving) < 0.01
+    # measured 0.06 mm; a dropped feedforward gives 6.7 mm
+    assert max(np.abs(e.position[:3]).max() for e in moving) < 1e-3
     assert np.linalg.norm(s.pose()[:3, 3] - T0[:3, 3]) < 1e-4
     diag = s.latest_diag()
     assert diag["law"] == "task_inverse_dynamics" and float(diag["manipulability"]) > 0.01

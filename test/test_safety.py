@@ -14,14 +14,12 @@ from motion_control.core.guard import WINDOW
 from motion_control.core.laws import JOINT_LAWS, TASK_LAWS, make_law
 from motion_control.core.loop import ControlLoop
 from motion_control.core.model import RobotModel
-from motion_control.core.robots import builtin_urdf_path
+from motion_control.core.robots import BUILTIN_ROBOTS, builtin_urdf_path
 from motion_control.core.stability import spectral_radius
 from sim_bridge.world import World, WorldConfig
 
 H = 1e-3
-START = {"iiwa": [0.0, 0.5, 0.0, -1.0, 0.0, 0.8, 0.0],
-         "panda": [0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8],
-         "xarm6": [0.0, 0.2, -1.6, 0.0, 1.2, 0.0]}
+START = {name: list(BUILTIN_ROBOTS[name].home) for name in ("iiwa", "panda", "xarm6")}
 MODELS = {name: RobotModel.from_builtin(name) for name in START}
 
 

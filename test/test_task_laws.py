@@ -23,7 +23,7 @@ from motion_control.core.loop import ControlLoop
 from motion_control.core.model import RobotModel
 from motion_control.core.orientation import make_orientation_error
 from motion_control.core.robots import BUILTIN_ROBOTS, builtin_urdf_path
-from motion_control.core.task_space import euler_zyx
+from motion_control.core.task_space import euler_zyx, rotation_zyx
 from motion_control.core.task_trajectory import TaskPoint, TaskReference
 from sim_bridge.closed_loop import run_task
 from sim_bridge.world import World, WorldConfig
@@ -375,3 +375,39 @@ def test_task_settings_are_validated_whatever_the_law(change, message):
         settings.build(model, values)
     assert settings.build(model, {"controller": "task_inverse_dynamics"}).law.name == \
         "task_inverse_dynamics"
+
+
+# --------------------------------------------------------------------------- pinned formulas
+def test_task_pd_gravity_is_the_analytic_jacobian_transpose_law_with_euler_angles():
+    """τ = J_aᵀ(K_p e − K_v ẋ) + g(q) with J_a = ∂[p; φ(R)]/∂q by finite differences and
+    euler method 1 (e = x_d − x): B ≠ I here, so B for Bᵀ is caught."""
+    model, law = task_law("xarm6", "task_pd_gravity", ("euler_zyx", 1, "base"),
+                          gains=make_task_gains(kp=[30.0, 40.0, 50.0, 6.0, 7.0, 8.0],
+                                                kv=[3.0, 4.0, 5.0, 0.6, 0.7, 0.8]))
+    q = Q0["xarm6"] + np.array([0.1, -0.2, 0.15, 0.3, -0.25, 0.2])
+    v = np.array([0.3, -0.2, 0.1, 0.4, -0.3, 0.2])
+
+    def x(qq):
+        Tq = model.frame_placement(qq, law.task.frame)
+        return np.concatenate((Tq.translation, euler_zyx(Tq.rotation)))
+
+    h = 1e-6
+    Ja = np.column_stack([(x(q + h * np.eye(6)[i]) - x(q - h * np.eye(6)[i])) / (2 * h)
+                          for i in range(6)])
+    x_d = x(q) + np.array([0.02, -0.03, 0.01, 0.2, -0.1, 0.15])
+    T_d = pin.SE3(rotation_zyx(x_d[3:]), x_d[:3])
+    z = np.zeros(6)
+    tau = law.torque(q, v, T_d, z, z, 0.0)
+    g = law.task.gains
+    expected = Ja.T @ (g.kp * (x_d - x(q)) - g.kv * (Ja @ v)) + model.gravity(q)
+    np.testing.assert_allclose(tau, expected, atol=1e-6)
+
+
+def test_se3_integral_at_the_routh_hurwitz_boundary_is_refused():
+    """K_i = K_p K_v exactly is marginal (a pole pair on the imaginary axis): refused."""
+    kp, kv = 100.0, 20.0
+    with pytest.raises(GainError, match="Routh-Hurwitz"):
+        task_law("xarm6", "se3_inverse_dynamics",
+                 gains=make_task_gains(kp=kp, kv=kv, ki=kp * kv))
+    task_law("xarm6", "se3_inverse_dynamics", gains=make_task_gains(kp=kp, kv=kv,
+                                                                     ki=0.99 * kp * kv))

@@ -33,7 +33,7 @@ rclpy.init()
 node = rclpy.create_node("two_host_probe")
 seen = {"sim_time": -1.0, "diag": {}}
 def on_state(m):
-    seen["sim_time"] = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+    seen["sim_time"] = stamp_to_sec(m.header.stamp)
 def on_diag(m):
     for st in m.status:
         if "simulator" in st.name:

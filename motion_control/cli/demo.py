@@ -20,12 +20,13 @@ from pathlib import Path
 import numpy as np
 
 from motion_control.core.metrics import Segment, segment, table
-from motion_control.core.robots import config_dir
+from motion_control.core.robots import BUILTIN_ROBOTS, config_dir
+from motion_control.ros.messages import stamp_to_sec
 
 LAWS = ("pd_gravity", "pd_plus", "inverse_dynamics", "pid_inverse_dynamics",
         "approximate_inverse_dynamics", "pd_feedforward", "pid", "pd")
 JOINTS = [f"lbr_iiwa_joint_{i}" for i in range(1, 8)]
-Q0 = np.array([0.0, 0.5, 0.0, -1.0, 0.0, 0.8, 0.0])
+Q0 = np.array(BUILTIN_ROBOTS["iiwa"].home)
 AMPLITUDE = np.array([0.3, 0.2, 0.3, 0.25, 0.4, 0.4, 0.5])
 FREQUENCY = 0.25  # Hz
 SANE_MAX_ERROR = 0.1  # rad: every law must stay within this on the demo motion
@@ -69,7 +70,7 @@ class Demo:
         self.params = node.create_client(SetParameters, "/motion_controller/set_parameters")
 
     def _on_error(self, msg) -> None:
-        t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        t = stamp_to_sec(msg.header.stamp)
         self.errors.append((t, time.monotonic(), np.array(msg.position)))
 
     def _on_ref(self, msg) -> None:
@@ -77,7 +78,7 @@ class Demo:
         if not np.isfinite(tau).all():
             self.non_finite += 1
         elif np.any(np.abs(tau) >= self.limit - 1e-9):
-            self.saturated.append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
+            self.saturated.append(stamp_to_sec(msg.header.stamp))
 
     def sim_time(self) -> float:
         return self.errors[-1][0] if self.errors else -1.0

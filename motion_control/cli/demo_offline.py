@@ -13,11 +13,11 @@ from motion_control.core.laws import JOINT_LAWS, make_law
 from motion_control.core.loop import ControlLoop
 from motion_control.core.metrics import segment, table
 from motion_control.core.model import Mismatch, RobotModel
-from motion_control.core.robots import builtin_urdf_path
+from motion_control.core.robots import BUILTIN_ROBOTS, builtin_urdf_path
 from sim_bridge.closed_loop import run, sinusoid
 from sim_bridge.world import World, WorldConfig
 
-Q0 = np.array([0.0, 0.5, 0.0, -1.0, 0.0, 0.8, 0.0])
+Q0 = np.array(BUILTIN_ROBOTS["iiwa"].home)
 AMPLITUDE = np.array([0.3, 0.2, 0.3, 0.25, 0.4, 0.4, 0.5])
 
 

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from motion_control.bag.reader import Bag, BagError, read_bag
+from motion_control.ros.messages import stamp_to_sec
 
 
 @dataclass
@@ -27,7 +28,7 @@ class Series:
 
 
 def _stamp(msg) -> float:
-    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+    return stamp_to_sec(msg.header.stamp)
 
 
 def _deserialize(bag: Bag, topic: str):

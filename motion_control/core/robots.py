@@ -16,6 +16,7 @@ class BuiltinRobot:
     root: str  # "pybullet_data" or "config"
     joints: tuple[str, ...]
     task_frame: str
+    home: tuple[float, ...] = ()  # a configuration away from limits and singularities (rad)
 
 
 BUILTIN_ROBOTS: dict[str, BuiltinRobot] = {
@@ -25,6 +26,7 @@ BUILTIN_ROBOTS: dict[str, BuiltinRobot] = {
         "pybullet_data",
         tuple(f"lbr_iiwa_joint_{i}" for i in range(1, 8)),
         "lbr_iiwa_link_7",
+        (0.0, 0.5, 0.0, -1.0, 0.0, 0.8, 0.0),
     ),
     "panda": BuiltinRobot(
         "panda",
@@ -32,6 +34,7 @@ BUILTIN_ROBOTS: dict[str, BuiltinRobot] = {
         "pybullet_data",
         tuple(f"panda_joint{i}" for i in range(1, 8)),
         "panda_grasptarget",
+        (0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8),
     ),
     "xarm6": BuiltinRobot(
         "xarm6",
@@ -39,8 +42,10 @@ BUILTIN_ROBOTS: dict[str, BuiltinRobot] = {
         "pybullet_data",
         tuple(f"joint{i}" for i in range(1, 7)),
         "link6",
+        (0.0, 0.2, -1.6, 0.0, 1.2, 0.0),
     ),
-    "pendulum": BuiltinRobot("pendulum", "pendulum.urdf", "config", ("pendulum_joint",), "tip"),
+    "pendulum": BuiltinRobot("pendulum", "pendulum.urdf", "config", ("pendulum_joint",), "tip",
+                             (0.0,)),
 }
 
 

@@ -23,12 +23,15 @@ from pathlib import Path
 
 import numpy as np
 
+from motion_control.core.robots import BUILTIN_ROBOTS
+from motion_control.ros.messages import stamp_to_sec
+
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent.parent
 PARAMS = ROOT / "test" / "data" / "iiwa_explicit_gains.yaml"
 TOPICS = ["/joint_states", "/effort_controller/commands", "/motion_controller/reference",
           "/motion_controller/joint_trajectory", "/parameter_events"]
-Q0 = np.array([0.0, 0.5, 0.0, -1.0, 0.0, 0.8, 0.0])
+Q0 = np.array(BUILTIN_ROBOTS["iiwa"].home)
 JOINTS = [f"lbr_iiwa_joint_{i}" for i in range(1, 8)]
 
 SCENARIOS = {
@@ -75,7 +78,7 @@ def record(name: str, ctl_args: list[str], sim_args: list[str], switch) -> Path:
     last = {"t": -1.0}
 
     def on_state(msg):
-        last["t"] = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        last["t"] = stamp_to_sec(msg.header.stamp)
 
     node.create_subscription(JointState, "/joint_states", on_state, 100)
     traj_pub = node.create_publisher(JointTrajectory, "/motion_controller/joint_trajectory", 10)

@@ -1,0 +1,188 @@
+"""Process faults over DDS: stale states, killed sims and controllers, realtime mode."""
+
+from __future__ import annotations
+
+import signal
+
+import numpy as np
+import pytest
+import yaml
+
+from motion_control.core.model import RobotModel
+
+from ros_helpers import (
+    IIWA,
+    Q0,
+    expected_torque,
+    stamp,
+)
+
+pytestmark = pytest.mark.timeout(180)
+
+
+# --------------------------------------------------------------------------- watchdog
+def test_watchdog_stops_motion_when_states_go_stale_and_resumes(system):
+    system.wait_sim_time(0.3)
+    sim = system.procs[0]
+    sim.stop(signal.SIGKILL)
+    n_cmd = len(system.commands)
+    system.probe.wait_for(lambda: system.latest_diag().get("watchdog") == "stale", 10,
+                          "watchdog to report stale")
+    # no motion commanded: the latest commands are all zero torque (the probe may still be
+    # draining the commands sent before the sim died, so wait for the zeros to arrive)
+    system.probe.wait_for(lambda: len(system.commands) > n_cmd + 5 and all(
+        c == [0.0] * 7 for c in system.commands[-5:]), 5, "zero-torque safe commands")
+    system.start_sim()
+    system.probe.wait_for(lambda: system.latest_diag().get("watchdog") == "ok", 20,
+                          "watchdog to report ok again")
+    t = system.sim_time()
+    system.wait_sim_time(t + 0.3)
+    np.testing.assert_allclose(system.q(), Q0, atol=1e-3)  # resumed: holds where it is
+    assert "states are back" in system.procs[1].output()
+
+
+def test_sim_killed_mid_trajectory_stops_motion_and_a_new_sim_is_taken_up_without_a_spike(
+        system):
+    """SIGKILL the sim halfway through a move. Within state_timeout (0.1 s) plus a watchdog
+    tick the controller commands zero torque. A new sim starts at Q0, far from the old
+    reference: the controller holds where the new arm is (q_d = q of the first state it
+    takes), so its first command is the law's torque for e = 0, checked exactly, and stays
+    near g(q), not K_p times the gap to the old reference. (Until the controller sees the new
+    sim, its zero-torque safe command lets the new lockstep arm sag a little: that is the
+    configured safe command acting, and the controller then holds where the arm is.)"""
+    import time
+
+
+    values = yaml.safe_load(IIWA.read_text())["/**"]["ros__parameters"]
+    model = RobotModel.from_builtin("iiwa")
+    system.wait_sim_time(0.2)
+    goal = Q0 + np.array([0.4, -0.3, 0.4, 0.4, 0.0, 0.3, 0.0])
+    system.send([goal], [2.0])
+    system.wait_sim_time(system.sim_time() + 1.0)
+    q_mid = system.q()
+    assert np.abs(q_mid - Q0).max() > 0.1  # moving
+    n_cmd = len(system.commands)
+    killed = time.monotonic()
+    system.procs[0].stop(signal.SIGKILL)
+    zero = [0.0] * 7
+    zero_at = []
+
+    def first_zero():
+        if not zero_at and any(c == zero for c in system.commands[n_cmd:]):
+            zero_at.append(time.monotonic())
+        return bool(zero_at)
+
+    system.probe.wait_for(first_zero, 5, "a zero-torque command")
+    assert zero_at[0] - killed < 0.1 + 0.02 + 0.15  # timeout + watchdog tick + delivery
+    n_ref = len(system.references)
+    system.start_sim()
+    system.probe.wait_for(lambda: len(system.references) > n_ref + 300, 20,
+                          "the loop to run again")
+    first = system.references[n_ref]
+    states = {stamp(s): s for s in system.states[-3000:]}
+    st = states[stamp(first)]
+    np.testing.assert_array_equal(first.position, st.position[:7])  # holds where it is
+    np.testing.assert_allclose(first.effort, expected_torque(model, "inverse_dynamics", values,
+                                                            st, first), atol=1e-9)
+    g = model.gravity(np.array(st.position[:7]))
+    assert np.abs(np.array(first.effort) - g).max() < 5.0  # bounded: no K_p · 0.3 rad spike
+    q_hold = np.array(st.position[:7])
+    np.testing.assert_allclose(system.q(), q_hold, atol=2e-3)  # and it holds there
+    assert np.abs(q_hold - q_mid).max() > 0.1  # (the new sim really is elsewhere)
+    assert system.non_finite_commands == 0
+
+
+# --------------------------------------------------------------------------- realtime
+@pytest.mark.system_args(sim_args=("-p", "mode:=realtime"))
+def test_realtime_mode_runs_at_wall_clock_and_holds(system):
+    system.wait_sim_time(0.1, timeout=30)
+    k = len(system.states)
+    system.probe.spin_for(2.0)
+    # sim seconds per wall second, from the sim's own publish times (the probe may lag)
+    rate = ((system.sim_time() - stamp(system.states[k]))
+            / ((system.state_sent_ns[-1] - system.state_sent_ns[k]) * 1e-9))
+    assert 0.98 < rate < 1.02, rate
+    np.testing.assert_allclose(system.q(), Q0, atol=5e-3)
+    goal = Q0 + 0.2
+    t = system.send([goal], [1.0])
+    system.wait_sim_time(t + 1.5, timeout=10)
+    np.testing.assert_allclose(system.q(), goal, atol=5e-3)
+    assert system.non_finite_commands == 0
+
+
+# --------------------------------------------------------------------------- process faults
+# Viscous friction makes the takeover deterministic: without it the unpowered arm swings on
+# chaotically and whether it passes a joint's URDF speed limit (10 rad/s on the wrist) at the
+# instant the new controller starts decides between the law and the guard's safe hold (seen:
+# 1 run in 4). With it the arm is nearly at rest when the new controller takes over. Per joint,
+# time constants M̄/b of 0.2-1.5 s, and b h/M̄ << 2: the sim applies friction explicitly, and
+# 3 N·m·s/rad on the 0.001 kg m² wrist made it oscillate at 100 rad/s.
+FRICTION = "viscous_friction:=[1.0, 3.0, 0.3, 1.0, 0.05, 0.04, 0.005]"
+
+
+@pytest.mark.system_args(sim_args=("-p", "mode:=realtime", "-p", FRICTION))
+def test_killed_controller_means_zero_torque_and_a_new_one_takes_over_without_a_jump(system):
+    system.wait_sim_time(0.5, timeout=30)
+    # the sim holds its brakes until a first command: wait until it applies the controller's
+    # (discovery can take longer than 0.5 s on a loaded machine)
+    system.probe.wait_for(lambda: any(system.states[-1].effort[:7]), 20,
+                          "the sim to apply the controller's commands")
+    system.wait_sim_time(system.sim_time() + 0.2, timeout=10)
+    ctl = system.procs[1]
+    ctl.stop(signal.SIGKILL)
+    t_kill = system.sim_time()
+    # realtime: after command_timeout (0.1 s) the sim applies zero torque; the arm falls
+    system.wait_sim_time(t_kill + 0.6, timeout=10)
+    efforts = [list(s.effort[:7]) for s in system.states[-50:]]
+    assert all(e == [0.0] * 7 for e in efforts)
+    q_fallen = system.q()
+    assert np.abs(q_fallen - Q0).max() > 0.05  # no torque: gravity moved it
+    n_cmd = len(system.commands)
+    new = system.start_controller()
+    system.probe.wait_for(lambda: len(system.commands) > n_cmd + 200, 30, "the new controller")
+    # it holds the position it first saw (its log says which), not the old controller's hold
+    import re
+
+    logged = re.search(r"first state: holding q = \[([^\]]*)\]", new.output())
+    assert logged, new.output()
+    hold = np.array([float(x) for x in logged.group(1).split(",")])
+    recent = system.references[-50:]
+    for r in recent:
+        np.testing.assert_allclose(r.position, hold, atol=6e-5)  # the log rounds to 1e-4
+    assert np.abs(hold - Q0).max() > 0.05
+    # no jump: each of its commands is its law's at the state it answers, holding there (the
+    # answer label names the state; a command aimed at the old hold would be far off)
+    values = yaml.safe_load(IIWA.read_text())["/**"]["ros__parameters"]
+    model = RobotModel.from_builtin("iiwa")
+    by_ns = {s.header.stamp.sec * 10**9 + s.header.stamp.nanosec: s for s in system.states}
+    refs = {stamp(r): r for r in system.references}
+    checked = 0
+    for data, label in zip(system.commands[n_cmd:], system.command_labels[n_cmd:], strict=True):
+        st = by_ns.get(int(label.split()[-1])) if label.startswith("answers ") else None
+        ref = refs.get(stamp(st)) if st is not None else None
+        if ref is None:
+            continue
+        tau = np.clip(expected_torque(model, "inverse_dynamics", values, st, ref), -300, 300)
+        np.testing.assert_allclose(data, tau, atol=1e-6, err_msg=new.output()[-3000:])
+        checked += 1
+    assert checked > 100
+    last = {stamp(s): s for s in system.states}[stamp(recent[-1])]  # the state it answered
+    assert np.abs(np.array(last.position[:7]) - hold).max() < 0.1  # stopped near there
+    t = system.sim_time()
+    system.wait_sim_time(t + 0.5, timeout=10)
+    q_new = system.q()
+    assert np.abs(q_new - Q0).max() > 0.05  # it did not jump back to the old hold
+    system.wait_sim_time(system.sim_time() + 0.3, timeout=10)
+    assert np.abs(q_new - system.q()).max() < 1e-3  # and it holds still there
+
+
+@pytest.mark.system_args(ctl_args=("-p", "stale_command:=gravity"))
+def test_watchdog_gravity_hold_commands_g_of_the_last_state(system):
+    system.wait_sim_time(0.3)
+    q_last = system.q()
+    system.procs[0].stop(signal.SIGKILL)
+    g = RobotModel.from_builtin("iiwa").gravity(q_last)
+    system.probe.wait_for(lambda: len(system.commands) > 5 and np.allclose(
+        system.commands[-1], g, atol=1e-6), 10, "gravity-hold commands")
+    system.probe.wait_for(lambda: system.latest_diag().get("watchdog") == "stale", 5,
+                          "diagnostics to say stale")

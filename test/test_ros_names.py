@@ -1,0 +1,87 @@
+"""Namespaces and remapping: the loop runs on the names it is given, and only there."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from builtin_interfaces.msg import Duration
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from ros_helpers import IIWA, JOINTS, Q0, Session, stamp
+
+pytestmark = pytest.mark.timeout(180)
+
+
+# --------------------------------------------------------------------------- namespaces
+def test_two_robots_in_two_namespaces_do_not_cross_talk(tmp_path):
+    """__ns:=/left and __ns:=/right on one domain: each controller drives its own sim."""
+    session = Session(tmp_path)
+    probe = session.probe
+    states: dict[str, list[JointState]] = {"left": [], "right": []}
+    pubs = {}
+    for ns in states:
+        probe.node.create_subscription(JointState, f"/{ns}/joint_states", states[ns].append, 100)
+        pubs[ns] = probe.node.create_publisher(JointTrajectory,
+                                               f"/{ns}/motion_controller/joint_trajectory", 10)
+    # realtime: two robots at 1 kHz each (two lockstep loops racing on 2 cores starve the probe)
+    procs = [session.start(name, "--ros-args", "--params-file", str(IIWA), "-r", f"__ns:=/{ns}",
+                           "-p", "publish_clock:=false", "-p", "mode:=realtime")
+             for ns in states for name in ("sim", "controller")]
+    goals = {"left": Q0 + 0.2, "right": Q0 - 0.2}
+    with session:
+        for ns in states:
+            probe.wait_for(lambda n=ns: states[n] and stamp(states[n][-1]) > 0.2, 60,
+                           f"{ns} running")
+            probe.wait_for(lambda n=ns: pubs[n].get_subscription_count() > 0, 20, f"{ns} sub")
+        probe.spin_for(0.3)
+        t = {}
+        for ns, goal in goals.items():
+            msg = JointTrajectory(joint_names=JOINTS, points=[JointTrajectoryPoint(
+                positions=goal.tolist(), time_from_start=Duration(sec=1))])
+            for _ in range(3):  # a message sent before discovery settled can be dropped
+                q_before = list(states[ns][-1].position[:7])
+                pubs[ns].publish(msg)
+                try:
+                    probe.wait_for(lambda n=ns, b=q_before: np.abs(
+                        np.array(states[n][-1].position[:7]) - b).max() > 1e-4, 2.0,
+                        f"{ns} to start moving")
+                    break
+                except AssertionError:
+                    continue
+            t[ns] = stamp(states[ns][-1])
+        # each arm reaches its own goal (a crossed command would send it to the other's); a
+        # retried trajectory may be delivered late and restart the 1 s motion, so wait for it
+        for ns, goal in goals.items():
+            try:
+                probe.wait_for(lambda n=ns, g=goal: stamp(states[n][-1]) > t[n] + 1.0 and np.abs(
+                    np.array(states[n][-1].position[:7]) - g).max() < 5e-3, 30,
+                    f"{ns} at its goal")
+            except AssertionError as exc:
+                logs = "\n".join(p.output()[-1500:] for p in procs)
+                raise AssertionError(f"{exc}; at {states[ns][-1].position[:7]}\n{logs}") from None
+        for ns in goals:
+            other = goals["right" if ns == "left" else "left"]
+            assert np.abs(np.array(states[ns][-1].position[:7]) - other).max() > 0.3
+
+
+def test_remapped_topics_carry_the_loop(tmp_path):
+    """-r joint_states:=/arm/states and -r effort_controller/commands:=/arm/torque on both
+    nodes: the lockstep loop runs on the new names only (sim time advances only when the
+    controller answers)."""
+    with Session(tmp_path) as session:
+        probe = session.probe
+        seen: dict[str, list] = {"/arm/states": [], "/joint_states": [], "/arm/torque": []}
+        for topic in ("/arm/states", "/joint_states"):
+            probe.node.create_subscription(JointState, topic, seen[topic].append, 100)
+        probe.node.create_subscription(Float64MultiArray, "/arm/torque",
+                                       seen["/arm/torque"].append, 100)
+        remap = ["-r", "joint_states:=/arm/states",
+                 "-r", "effort_controller/commands:=/arm/torque"]
+        for name in ("sim", "controller"):
+            session.start(name, "--ros-args", "--params-file", str(IIWA), *remap)
+        probe.wait_for(lambda: seen["/arm/states"] and stamp(seen["/arm/states"][-1]) > 0.5,
+                       60, "the loop on the remapped topics")
+        probe.wait_for(lambda: len(seen["/arm/torque"]) > 10, 10, "commands on /arm/torque")
+        assert not seen["/joint_states"]

@@ -1,0 +1,116 @@
+"""send_trajectory, the panda params file, and robot_description alone."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from sensor_msgs.msg import JointState
+
+from motion_control.core import settings
+from motion_control.core.laws import JOINT_LAWS
+from motion_control.core.model import RobotModel
+from motion_control.core.robots import BUILTIN_ROBOTS
+
+from ros_helpers import CONFIG, Q0, Session, fresh_domain, stamp
+
+pytestmark = pytest.mark.timeout(180)
+
+
+# --------------------------------------------------------------------------- send_trajectory
+def test_send_trajectory_from_a_yaml_file_moves_only_its_joints(system):
+    import subprocess
+
+    from ros_helpers import BIN, ros_env
+
+    system.wait_sim_time(0.2)
+    t = system.sim_time()
+    done = subprocess.run([str(BIN / "send_trajectory"), "--file",
+                           str(CONFIG / "trajectory_example.yaml")],
+                          env=ros_env(system.domain), capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    system.probe.spin_for(0.3)  # catch up with what was published while we waited
+    assert system.sim_time() > t
+    system.wait_sim_time(system.sim_time() + 4.5)  # 4 s of trajectory, sent by now
+    q = system.q()
+    np.testing.assert_allclose(q[[1, 3, 5]], [0.5, -1.0, 0.8], atol=2e-3)  # the file's last point
+    np.testing.assert_allclose(q[[0, 2, 4, 6]], Q0[[0, 2, 4, 6]], atol=2e-3)  # others held
+
+
+def test_send_trajectory_refuses_bad_arguments_and_times_out_without_subscriber(tmp_path):
+    import subprocess
+
+    from ros_helpers import BIN, ros_env
+
+    env = ros_env(fresh_domain())
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("joint_names: [a]\npoints:\n  - positions: [1.0]\n    time_from_start: 0.0\n"
+                   "  - positions: [2.0]\n    time_from_start: 0.0\n")
+    r = subprocess.run([str(BIN / "send_trajectory"), "--file", str(bad)], env=env,
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "strictly increasing" in r.stderr
+    r = subprocess.run([str(BIN / "send_trajectory"), "--joints", "a", "--point", "1.0",
+                        "--time", "1.0", "--wait", "1.0"], env=env, capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 1 and "no subscriber" in r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_panda_params_file_runs_the_reduced_model_with_held_fingers(tmp_path):
+    panda = str(CONFIG / "panda.yaml")
+    with Session(tmp_path) as session:
+        states: list[JointState] = []
+        session.probe.node.create_subscription(JointState, "/joint_states", states.append, 100)
+        for name in ("sim", "controller"):
+            session.start(name, "--ros-args", "--params-file", panda)
+        session.probe.wait_for(lambda: states and stamp(states[-1]) > 1.0, 60,
+                               "1 s of panda sim time")
+        s = states[-1]
+        assert list(s.name)[-2:] == ["panda_finger_joint1", "panda_finger_joint2"]
+        q0 = BUILTIN_ROBOTS["panda"].home
+        np.testing.assert_allclose(s.position[:7], q0, atol=2e-3)  # held by inverse dynamics
+
+
+def test_robot_description_alone_brings_up_sim_and_controller_on_that_arm(tmp_path):
+    """A params file with only the xarm6 URDF text as robot_description (no robot, no joints):
+    both nodes run the xarm6, and every joint law holds it with the derived defaults."""
+    urdf = (Path(__import__("pybullet_data").getDataPath()) / "xarm/xarm6_robot.urdf").read_text()
+    model = RobotModel(urdf)
+    params = tmp_path / "xarm6_description.yaml"
+    params.write_text(yaml.safe_dump({"/**": {"ros__parameters": {
+        "robot_description": urdf, "initial_positions": list(BUILTIN_ROBOTS["xarm6"].home)}}}))
+    with Session(tmp_path) as session:
+        probe = session.probe
+        states: list[JointState] = []
+        probe.node.create_subscription(JointState, "/joint_states", states.append, 100)
+        client = probe.node.create_client(SetParameters, "/motion_controller/set_parameters")
+        session.start("sim", "--ros-args", "--params-file", str(params))
+        ctl = session.start("controller", "--ros-args", "--params-file", str(params))
+        probe.wait_for(lambda: len(states) > 100, 30, "states from the sim")
+        assert list(states[-1].name) == [f"joint{i}" for i in range(1, 7)]
+        q0 = np.array(states[-1].position)
+        for law in JOINT_LAWS:
+            req = SetParameters.Request(parameters=[ParameterMsg(
+                name="controller", value=ParameterValue(type=ParameterType.PARAMETER_STRING,
+                                                        string_value=law))])
+            res = probe.call(client, req).results[0]
+            assert res.successful, (law, res.reason)
+            q_switch = np.array(states[-1].position)
+            n0 = len(states)
+            # 3 s: the derived PD gains leave some coupled modes lightly damped (test_safety)
+            probe.wait_for(lambda n=n0: len(states) > n + 3000, 60, f"3 s under {law}")
+            q = np.array(states[-1].position)
+            rest = 0.1 if law == "pid" else 0.05  # pid's slow integral still settling
+            assert np.abs(np.array(states[-1].velocity)).max() < rest, law
+            if law == "pd":  # the seed: a steady error under gravity, e = K_p⁻¹ g(q)
+                kp = settings.build(model, {"controller": "pd"}, q=q_switch).law.kp
+                np.testing.assert_allclose(q0 - q, model.gravity(q) / kp, atol=0.01)
+            elif law != "pid":  # pid removes that error slowly (K_i = ω³ M̄ / 27)
+                assert np.abs(q - q0).max() < 0.01, (law, q - q0)
+        assert "joint(s)" not in ctl.output()
+        assert "xarm6" in ctl.output()  # the model the controller built is the xarm6

@@ -56,6 +56,36 @@ def run(world: World, loop, reference: RefFn, duration: float) -> Run:
     return Run(t=t, **rec)
 
 
+def simulate(model, name: str, reference: RefFn, duration: float, q, v=None,
+             dt: float = 0.001, gains=None, mismatch=None, robot: str = "iiwa",
+             **inject) -> Run:
+    """Law ``name`` of ``model`` (a RobotModel) in closed loop with the pybullet ``robot``
+    started at (q, v), for ``duration`` s at ``dt``; ``inject``: WorldConfig faults."""
+    from motion_control.core.laws import make_law
+    from motion_control.core.loop import ControlLoop
+    from motion_control.core.robots import builtin_urdf_path
+    from sim_bridge.world import WorldConfig
+
+    law = make_law(name, model, gains, mismatch=mismatch)
+    with World(WorldConfig(str(builtin_urdf_path(robot)), initial_positions=list(q),
+                           time_step=dt, **inject)) as w:
+        if v is not None:
+            w.reset(q, v)
+        return run(w, ControlLoop(law), reference, duration)
+
+
+def inertia_scaled_gains(model, q, omega: float, **kw):
+    """Model-free gains scaled by the diagonal inertia at q: K_p = ω² M_ii, K_v = 2ω M_ii.
+
+    The iiwa wrist's inertia is ~1e-3 kg m², so one K_v for all joints would be either useless
+    at the base or unstable at 1 kHz at the wrist (dt K_v / M_ii must stay well below 2).
+    """
+    from motion_control.core.gains import make_gains
+
+    m = np.diag(model.mass_matrix(q))
+    return make_gains(model.n, kp=omega**2 * m, kv=2 * omega * m, **kw)
+
+
 def constant(q_d: np.ndarray) -> RefFn:
     """A constant reference q_d (regulation)."""
     z = np.zeros_like(q_d)

@@ -10,13 +10,10 @@ import numpy as np
 import pytest
 
 from motion_control.core.gains import make_gains
-from motion_control.core.laws import make_law
-from motion_control.core.loop import ControlLoop
 from motion_control.core.model import Mismatch
-from motion_control.core.robots import builtin_urdf_path
 from motion_control.core.trajectory import Point, Reference
-from sim_bridge.closed_loop import constant, run, sinusoid
-from sim_bridge.world import World, WorldConfig
+from sim_bridge import closed_loop
+from sim_bridge.closed_loop import constant, inertia_scaled_gains, sinusoid
 
 from conftest import IIWA_Q0
 
@@ -24,29 +21,12 @@ AMPLITUDE = np.array([0.3, 0.2, 0.3, 0.25, 0.4, 0.4, 0.5])
 MOVING = sinusoid(IIWA_Q0, AMPLITUDE, 0.5)  # 0.5 Hz, up to 0.5 rad: a brisk, smooth motion
 
 
-def world(q=IIWA_Q0, v=None, dt=0.001, **inject) -> World:
-    w = World(WorldConfig(str(builtin_urdf_path("iiwa")), initial_positions=q, time_step=dt,
-                          **inject))
-    if v is not None:
-        w.reset(q, v)
-    return w
-
-
-def simulate(iiwa, name, reference, duration, q=IIWA_Q0, v=None, dt=0.001, gains=None,
-             mismatch=None, **inject):
-    law = make_law(name, iiwa, gains, mismatch=mismatch)
-    with world(q, v, dt, **inject) as w:
-        return run(w, ControlLoop(law), reference, duration)
+def simulate(iiwa, name, reference, duration, q=IIWA_Q0, **kw):
+    return closed_loop.simulate(iiwa, name, reference, duration, q, **kw)
 
 
 def joint_pd_gains(iiwa, omega, **kw):
-    """Model-free gains scaled by the diagonal inertia at IIWA_Q0: K_p = ω² M_ii, K_v = 2ω M_ii.
-
-    The wrist's inertia is ~1e-3 kg m², so one K_v for all joints would be either useless at the
-    base or unstable at 1 kHz at the wrist (dt K_v / M_ii must stay well below 2).
-    """
-    m = np.diag(iiwa.mass_matrix(IIWA_Q0))
-    return make_gains(7, kp=omega**2 * m, kv=2 * omega * m, **kw)
+    return inertia_scaled_gains(iiwa, IIWA_Q0, omega, **kw)
 
 
 # ----------------------------------------------------------------------------- pd, pid

@@ -254,6 +254,7 @@ def test_each_kind_of_bad_state_is_refused_naming_it_and_the_next_good_one_is_an
     assert state(core, Q0, np.zeros(7), 2 * H) is not None
 
 
+@pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning")  # 1e308 on purpose
 def test_a_state_that_makes_the_torque_non_finite_is_refused(model):
     core = make_core(model)
     state(core, Q0, np.zeros(7), 0.0)
@@ -531,3 +532,23 @@ def test_repr_of_the_value_types_says_what_they_are(model):
     assert repr(core).startswith("ControllerCore(iiwa, inverse_dynamics")
     assert "InverseDynamics('inverse_dynamics', iiwa" in repr(core.law)
     assert repr(Mismatch(mass_scale=0.5)).startswith("Mismatch(mass_scale=0.5")
+
+
+def test_a_saturated_move_that_makes_progress_does_not_trip_the_guard(model):
+    """Joint 1 (no gravity load) stepped 0.8 rad with a 20 N·m limit under pd_gravity (each
+    joint's torque its own): the command saturates window after window while the error
+    ‖q_d − q‖ falls, so the guard stays armed."""
+    limit = [20.0] + [300.0] * 6
+    core = make_core(model, controller="pd_gravity", effort_limit=limit)
+    plant = Plant(core, effort_limit=limit)
+    try:
+        plant.run(0.05)
+        assert core.on_trajectory(JOINTS, [Point(Q0 + np.array([0.8] + [0.0] * 6), (), (),
+                                                 0.01)]) is None
+        saturated = core.loop.saturations
+        plant.run(1.0)
+        assert core.loop.saturations - saturated > 150  # more than one whole window
+        assert core.tripped is None, core.tripped
+        assert abs(plant.q()[0] - Q0[0] - 0.8) < 0.05  # and it got there
+    finally:
+        plant.close()

@@ -427,12 +427,15 @@ class ControllerCore:
             traj = self.reference.start(joint_names, points, start, now)
         except MotionControlError as exc:
             return self.reject_trajectory(str(exc))
+        return self._accepted("trajectory", f"{len(points)} points for {len(traj.indices)} "
+                              f"joints, {traj.fields} segments, until t = {traj.end_time:.3f} s")
+
+    def _accepted(self, what: str, details: str) -> None:
+        """A trajectory runs: counted, the safe hold (if any) ended, logged; None."""
         self.stats["trajectories"] += 1
         if self.tripped is not None:
-            self._clear_trip("a new trajectory", hold=False)
-        self.log.info(f"trajectory accepted: {len(points)} points for {len(traj.indices)} "
-                      f"joints, {traj.fields} segments, until t = {traj.end_time:.3f} s")
-        return None
+            self._clear_trip(f"a new {what}", hold=False)
+        self.log.info(f"{what} accepted: {details}")
 
     @property
     def method1(self) -> bool:
@@ -468,12 +471,8 @@ class ControllerCore:
                 how = f"Method 2: {self.loop.law.name}"
         except MotionControlError as exc:
             return self.reject_trajectory(str(exc))
-        self.stats["trajectories"] += 1
-        if self.tripped is not None:
-            self._clear_trip("a new task trajectory", hold=False)
-        self.log.info(f"task trajectory accepted: {len(points)} poses ({traj.fields}) until "
-                      f"t = {traj.end_time:.3f} s ({how})")
-        return None
+        return self._accepted("task trajectory", f"{len(points)} poses ({traj.fields}) until "
+                              f"t = {traj.end_time:.3f} s ({how})")
 
     def _start_method1(self, points: Sequence[TaskPoint], start: float, now: float):
         """Method 1: the task trajectory through inverse kinematics into the joint reference.

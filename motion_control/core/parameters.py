@@ -235,8 +235,9 @@ def markdown(params: Iterable[Param]) -> str:
         default = f"`{p.default!r}`" if not isinstance(p.default, bool) else \
             f"`{str(p.default).lower()}`"
         rng = p.range_text() + (f"; {p.constraint}" if p.constraint else "")
+        text = p.description.replace("|", "\\|")  # a table cell: |∫e| must not split it
         rows.append(f"| `{p.name}` | {p.kind} | {default} | {p.unit} | {rng} | "
-                    f"{'yes' if p.live else 'read-only'} | {p.description} |")
+                    f"{'yes' if p.live else 'read-only'} | {text} |")
     return "\n".join(rows)
 
 

@@ -42,20 +42,20 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=20000, help="calls per measurement")
     args = ap.parse_args()
     model = RobotModel.from_builtin("iiwa")
-    m, d = model.model, model.data
+    pmodel, data = model.model, model.data  # Pinocchio's model and data
     rng = np.random.default_rng(0)
     states = []
     for _ in range(1000 + BATCH):
-        q = pin.randomConfiguration(m) * 0.5
+        q = pin.randomConfiguration(pmodel) * 0.5
         states.append((q, rng.normal(size=7), q + rng.normal(size=7) * 0.01,
                        rng.normal(size=7) * 0.1, rng.normal(size=7), 0.001))
     repeats = max(args.steps // BATCH, 20)
     bare = {
         "none": lambda q, v, qd, vd, ad, dt: None,
-        "rnea": lambda q, v, qd, vd, ad, dt: pin.rnea(m, d, q, v, ad),
-        "gravity": lambda q, v, qd, vd, ad, dt: pin.computeGeneralizedGravity(m, d, q),
-        "coriolis+rnea": lambda q, v, qd, vd, ad, dt: (pin.computeCoriolisMatrix(m, d, q, v),
-                                                         pin.rnea(m, d, q, v, ad)),
+        "rnea": lambda q, v, qd, vd, ad, dt: pin.rnea(pmodel, data, q, v, ad),
+        "gravity": lambda q, v, qd, vd, ad, dt: pin.computeGeneralizedGravity(pmodel, data, q),
+        "coriolis+rnea": lambda q, v, qd, vd, ad, dt: (
+            pin.computeCoriolisMatrix(pmodel, data, q, v), pin.rnea(pmodel, data, q, v, ad)),
     }
     needs = {"pd": "none", "pid": "none", "pd_gravity": "gravity", "pd_feedforward": "rnea",
              "pd_plus": "coriolis+rnea", "inverse_dynamics": "rnea",
@@ -103,7 +103,7 @@ def guard_bench(model: RobotModel, gains, states, repeats: int) -> None:
 
 def task_bench(model: RobotModel, gains, states, repeats: int, rnea_us: float) -> None:
     """The task laws (7-DoF: damped inverse and null-space posture included)."""
-    m, d = model.model, model.data
+    pmodel, data = model.model, model.data  # Pinocchio's model and data
     frame = BUILTIN_ROBOTS["iiwa"].task_frame
     fid = model.frame_id(frame)
     z = np.zeros(model.n)
@@ -115,31 +115,31 @@ def task_bench(model: RobotModel, gains, states, repeats: int, rnea_us: float) -
         task_states.append((q, v, T, rng.normal(size=6) * 0.1, rng.normal(size=6), 0.001))
 
     def kinematics(q, v, ref, acceleration):
-        pin.forwardKinematics(m, d, q, v, z)
-        pin.updateFramePlacement(m, d, fid)
-        pin.computeJointJacobians(m, d)
-        pin.getFrameJacobian(m, d, fid, ref)
-        pin.getFrameVelocity(m, d, fid, ref)
-        acceleration(m, d, fid, ref)
+        pin.forwardKinematics(pmodel, data, q, v, z)
+        pin.updateFramePlacement(pmodel, data, fid)
+        pin.computeJointJacobians(pmodel, data)
+        pin.getFrameJacobian(pmodel, data, fid, ref)
+        pin.getFrameVelocity(pmodel, data, fid, ref)
+        acceleration(pmodel, data, fid, ref)
 
     def bare_task_id(q, v, T, V, A, dt):
         kinematics(q, v, pin.LOCAL_WORLD_ALIGNED, pin.getFrameClassicalAcceleration)
-        pin.rnea(m, d, q, v, z)
+        pin.rnea(pmodel, data, q, v, z)
 
     def bare_se3(q, v, T, V, A, dt):
         kinematics(q, v, pin.LOCAL, pin.getFrameAcceleration)
         pin.log6(pin.SE3.Identity())
-        pin.computeMinverse(m, d, q)
-        pin.rnea(m, d, q, v, z)
+        pin.computeMinverse(pmodel, data, q)
+        pin.rnea(pmodel, data, q, v, z)
 
     def bare_pd(q, v, T, V, A, dt):
-        pin.forwardKinematics(m, d, q, v)
-        pin.updateFramePlacement(m, d, fid)
-        pin.computeJointJacobians(m, d)
-        pin.getFrameJacobian(m, d, fid, pin.LOCAL_WORLD_ALIGNED)
-        pin.getFrameVelocity(m, d, fid, pin.LOCAL_WORLD_ALIGNED)
-        pin.computeGeneralizedGravity(m, d, q)
-        pin.crba(m, d, q)
+        pin.forwardKinematics(pmodel, data, q, v)
+        pin.updateFramePlacement(pmodel, data, fid)
+        pin.computeJointJacobians(pmodel, data)
+        pin.getFrameJacobian(pmodel, data, fid, pin.LOCAL_WORLD_ALIGNED)
+        pin.getFrameVelocity(pmodel, data, fid, pin.LOCAL_WORLD_ALIGNED)
+        pin.computeGeneralizedGravity(pmodel, data, q)
+        pin.crba(pmodel, data, q)
 
     bare = {"task_pd_gravity": bare_pd, "task_inverse_dynamics": bare_task_id,
             "se3_inverse_dynamics": bare_se3}

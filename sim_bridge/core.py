@@ -88,11 +88,14 @@ def load_world(values: Mapping[str, Any], log) -> tuple[World, str, Any]:
 
 class SimCore:
     """The protocol around ``world``. ``offer(reoffer)`` is the node's publish of the state
-    (and /clock unless a re-offer); ``subscribers()`` counts /joint_states readers."""
+    (and /clock unless a re-offer), which calls ``offered(reoffer)`` back; ``subscribers()``
+    counts /joint_states readers."""
 
     def __init__(self, world: World, values: Mapping[str, Any], log,
-                 offer: Callable[[bool], None], subscribers: Callable[[], int]) -> None:
+                 offer: Callable[[bool], None], subscribers: Callable[[], int],
+                 clock: Callable[[], float] = time.perf_counter) -> None:
         v = {**parameters.defaults(SIM), **values}
+        self.clock = clock  # the wall clock (s) of timeouts and latencies
         self.world = world
         self.log = log
         self._bad_input = Throttle(log, 1.0)
@@ -123,7 +126,7 @@ class SimCore:
     def offered(self, reoffer: bool) -> None:
         """The node has just published the state: latency and answers count from a first
         offer, not from a re-offer of the same state."""
-        self.awaiting_since = time.perf_counter()
+        self.awaiting_since = self.clock()
         if not reoffer:
             self._t_state_wall = self.awaiting_since
             self._answered = False
@@ -160,7 +163,7 @@ class SimCore:
             return  # still waiting for listeners: state 0 is offered again by the timer
         self.wait_for_subscribers = 0
         self.last_command = tau
-        self._last_cmd_wall = time.perf_counter()
+        self._last_cmd_wall = self.clock()
         if not self._answered:
             self._answered = True
             self.latency_us.append((self._last_cmd_wall - self._t_state_wall) * 1e6)
@@ -176,7 +179,7 @@ class SimCore:
         """Lockstep timer: no answer for a while → offer the state again (never step)."""
         since = self.awaiting_since
         wait = STARTUP_REOFFER if self.last_command is None else self.lockstep_timeout
-        if since is None or time.perf_counter() - since < wait:
+        if since is None or self.clock() - since < wait:
             return
         if self.last_command is not None and not self._timed_out:
             self._timed_out = True
@@ -189,7 +192,7 @@ class SimCore:
 
     def tick_realtime(self) -> None:
         """One period: the last command held (zero after command_timeout), one step, state."""
-        now = time.perf_counter()
+        now = self.clock()
         if not self._answered and self.last_command is not None:
             self.missed += 1
         if now - self._last_cmd_wall <= self.command_timeout:

@@ -532,6 +532,10 @@ def test_repr_of_the_value_types_says_what_they_are(model):
     assert repr(core).startswith("ControllerCore(iiwa, inverse_dynamics")
     assert "InverseDynamics('inverse_dynamics', iiwa" in repr(core.law)
     assert repr(Mismatch(mass_scale=0.5)).startswith("Mismatch(mass_scale=0.5")
+    assert repr(core.law.gains) == "Gains(kp=400, kv=40, ki=1185, integral_limit=1)"  # ω = 20
+    task = make_core(model, controller="task_inverse_dynamics")._built.task
+    assert repr(task).startswith("TaskConfig('lbr_iiwa_link_7', TaskGains(kp=100, kv=20, ki=0),"
+                                 " AxisAngle('base')")
 
 
 def test_a_saturated_move_that_makes_progress_does_not_trip_the_guard(model):

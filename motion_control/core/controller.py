@@ -262,7 +262,7 @@ class ControllerCore:
         self.loop.guard.reset()
 
     def hold_command(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """The safe hold while states flow (model order): τ = g(q) − K_d q̇, clamped, with K_d
+        """The safe hold while states flow (model order): τ = g(q) − K_v q̇, clamped, with K_v
         the derived PD K_v (stable by the check). States flow, so g(q) is exact; stale_command
         is for when they do not."""
         tau = self.model.gravity(q) - self._hold_kd * v

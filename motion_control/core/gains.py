@@ -67,6 +67,19 @@ class Gains:
     def n(self) -> int:
         return self.kp.size
 
+    def __repr__(self) -> str:
+        return (f"Gains(kp={format_vector(self.kp)}, kv={format_vector(self.kv)}, "
+                f"ki={format_vector(self.ki)}, integral_limit="
+                f"{format_vector(self.integral_limit)})")
+
+
+def format_vector(x) -> str:
+    """One value when every entry is equal, else the list; 4 significant digits."""
+    x = np.asarray(x, dtype=float).ravel()
+    if x.size and np.all(x == x[0]):
+        return f"{x[0]:.4g}"
+    return "[" + ", ".join(f"{v:.4g}" for v in x) + "]"
+
 
 def make_gains(
     n: int,

@@ -43,6 +43,10 @@ class OrientationRep:
 
     name: ClassVar[str] = ""
 
+    def __repr__(self) -> str:
+        frame = getattr(self, "frame", "")
+        return f"{type(self).__name__}({frame!r})" if frame else f"{type(self).__name__}()"
+
     def evaluate(self, R: np.ndarray, w: np.ndarray, R_d: np.ndarray, w_d: np.ndarray,
                  dw_d: np.ndarray, kp: np.ndarray, kv: np.ndarray) -> Result:
         """(e_R, ė_R, ω̇*), each (3,); kp, kv (3,) the diagonal orientation gains."""

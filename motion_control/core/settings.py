@@ -14,7 +14,7 @@ import numpy as np
 
 from motion_control.core import parameters
 from motion_control.core.errors import SettingsError
-from motion_control.core.gains import make_gains, per_joint
+from motion_control.core.gains import format_vector, make_gains, per_joint
 from motion_control.core.laws import ControlLaw, law_class, make_law
 from motion_control.core.laws.task_base import (
     TASK_DIM,
@@ -69,22 +69,17 @@ class Built:
         parts = [f"{law.name}:"]
         if law.space == "task":
             g = law.task.gains
-            parts += [f"task.kp {_fmt(g.kp)}", f"task.kv {_fmt(g.kv)}"]
+            parts += [f"task.kp {format_vector(g.kp)}", f"task.kv {format_vector(g.kv)}"]
             if np.any(g.ki):
-                parts.append(f"task.ki {_fmt(g.ki)}")
+                parts.append(f"task.ki {format_vector(g.ki)}")
         else:
-            parts += [f"kp {_fmt(law.kp)}", f"kv {_fmt(law.kv)}"]
+            parts += [f"kp {format_vector(law.kp)}", f"kv {format_vector(law.kv)}"]
             if law.integrates:
-                parts.append(f"ki {_fmt(law.ki)}")
+                parts.append(f"ki {format_vector(law.ki)}")
         if self.derived:
             parts.append(f"(derived: {', '.join(sorted(self.derived))})")
         parts.append(f"checked at {self.period * 1e3:g} ms")
         return " ".join(parts)
-
-
-def _fmt(x: np.ndarray) -> str:
-    x = np.asarray(x)
-    return f"{x[0]:.4g}" if np.all(x == x[0]) else "[" + ", ".join(f"{v:.4g}" for v in x) + "]"
 
 
 def reference_configuration(model: RobotModel) -> np.ndarray:

@@ -47,7 +47,7 @@ class SE3InverseDynamics(TaskLaw):
     def __init__(self, robot: RobotModel, gains: Gains, task: TaskConfig) -> None:
         super().__init__(robot, gains, task)
         self.integrates = bool((self.tki > 0).any())
-        if self.integrates:  # per axis s³ + K_d s² + K_p s + K_i: Hurwitz iff K_i < K_p K_v
+        if self.integrates:  # per axis s³ + K_v s² + K_p s + K_i: Hurwitz iff K_i < K_p K_v
             bad = np.flatnonzero(self.tki >= self.tkp * self.tkv)
             if bad.size:
                 i = int(bad[0])

@@ -20,7 +20,7 @@ import numpy as np
 import pinocchio as pin
 
 from motion_control.core.errors import GainError, ModelError
-from motion_control.core.gains import Gains, per_joint, positive
+from motion_control.core.gains import Gains, format_vector, per_joint, positive
 from motion_control.core.laws.base import ControlLaw
 from motion_control.core.model import RobotModel
 from motion_control.core.orientation import AxisAngle, OrientationRep
@@ -40,6 +40,10 @@ class TaskGains:
     kv: np.ndarray
     ki: np.ndarray
     integral_limit: np.ndarray
+
+    def __repr__(self) -> str:
+        return (f"TaskGains(kp={format_vector(self.kp)}, kv={format_vector(self.kv)}, "
+                f"ki={format_vector(self.ki)})")
 
 
 def make_task_gains(kp=100.0, kv=20.0, ki=0.0, natural_frequency=None, damping_ratio=1.0,
@@ -90,6 +94,13 @@ class TaskConfig:
     posture: np.ndarray | None = None
     damping: float = 0.05
     manipulability_threshold: float = 0.01
+
+    def __repr__(self) -> str:
+        posture = "held at start" if self.posture is None else format_vector(self.posture)
+        return (f"TaskConfig({self.frame!r}, {self.gains!r}, {self.orientation!r}, "
+                f"nullspace kp={format_vector(self.nullspace_kp)} "
+                f"kv={format_vector(self.nullspace_kv)}, posture {posture}, "
+                f"damping {self.damping:g} below w = {self.manipulability_threshold:g})")
 
 
 def default_task_config(model: RobotModel, frame: str, **kw) -> TaskConfig:

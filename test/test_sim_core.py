@@ -1,0 +1,160 @@
+"""SimCore in-process: the lockstep and realtime protocol around a real pybullet World, and
+which URDF the parameters load (the process tests keep the DDS side)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from motion_control.core.robots import BUILTIN_ROBOTS
+from sim_bridge.core import ANSWER_LABEL, SAFE_LABEL, STARTUP_REOFFER, SimCore, load_world
+
+Q0 = list(BUILTIN_ROBOTS["iiwa"].home)
+
+
+class Log:
+    def __init__(self) -> None:
+        self.lines: list[tuple[str, str]] = []
+
+    def info(self, m):
+        self.lines.append(("info", m))
+
+    def warning(self, m):
+        self.lines.append(("warning", m))
+
+
+class Node:
+    """What the node does for the core: publish (here: record) the offered state."""
+
+    def __init__(self, mode="lockstep", **values) -> None:
+        self.log = Log()
+        self.world, self.what, self.tmp = load_world(
+            {"initial_positions": Q0, **values}, self.log)
+        self.offers: list[tuple[int, bool]] = []  # (state time in ns, re-offer)
+        self.readers = 1
+        self.t = 10.0
+        self.core = SimCore(self.world, {"mode": mode, **values}, self.log, self.offer,
+                            lambda: self.readers, clock=lambda: self.t)
+
+    def offer(self, reoffer: bool) -> None:
+        self.offers.append((self.world.time_ns, reoffer))
+        self.core.offered(reoffer)
+
+    def answer(self, tau=None, stamp_ns=None) -> None:
+        ns = self.world.time_ns if stamp_ns is None else stamp_ns
+        self.core.on_command(f"{ANSWER_LABEL}{ns}", [0.0] * 7 if tau is None else tau)
+
+    def close(self) -> None:
+        self.world.close()
+
+
+@pytest.fixture
+def node():
+    n = Node()
+    yield n
+    n.close()
+
+
+def test_lockstep_offers_its_first_state_twice_and_steps_only_on_the_answer(node):
+    node.core.start()
+    assert node.offers == [(0, False), (0, True)]  # twice: the plant waits for an answer
+    node.t += 5.0  # no answer for long: never stepped
+    assert node.world.steps == 0
+    node.answer()
+    assert node.world.steps == 1 and node.offers[-1] == (1_000_000, False)
+
+
+def test_a_late_answer_to_a_past_state_is_ignored(node):
+    node.core.start()
+    node.answer()
+    node.answer(stamp_ns=0)  # answers state 0 again, the sim is at state 1
+    assert node.world.steps == 1 and node.core.late_answers == 1
+
+
+def test_the_watchdogs_safe_command_reoffers_the_state_and_never_steps(node):
+    node.core.start()
+    node.answer()
+    n = len(node.offers)
+    node.core.on_command(SAFE_LABEL, [5.0] * 7)
+    assert node.world.steps == 1 and node.core.reoffers == 1
+    assert node.offers[n:] == [(1_000_000, True)]
+
+
+def test_without_an_answer_the_state_is_reoffered_after_the_timeouts(node):
+    node.core.start()
+    node.t += STARTUP_REOFFER * 0.9
+    node.core.check_lockstep()
+    assert len(node.offers) == 2  # not yet
+    node.t += STARTUP_REOFFER * 0.2
+    node.core.check_lockstep()  # before any command: a fresh offer, twice
+    assert node.offers[2:] == [(0, False), (0, True)]
+    node.answer()
+    node.t += node.core.lockstep_timeout + 0.1
+    node.core.check_lockstep()  # a controller went quiet: warn, offer again, do not step
+    assert node.world.steps == 1 and node.offers[-1] == (1_000_000, True)
+    assert ("warning", "no command within lockstep_timeout = 2.0 s: paused, offering the state"
+            " again until a controller answers") in node.log.lines
+    node.answer()
+    assert node.world.steps == 2 and ("info", "commands are back: lockstep resumes") in \
+        node.log.lines
+
+
+@pytest.mark.parametrize("data", [[], [1.0] * 3, [float("nan")] * 7, [1.0] * 70])
+def test_a_bad_command_is_rejected_and_never_applied(node, data):
+    node.core.start()
+    node.core.on_command("", data)
+    assert node.world.steps == 0 and node.core.rejected == 1
+    assert any(lv == "warning" and "command rejected, not applied" in m
+               for lv, m in node.log.lines)
+
+
+def test_wait_for_subscribers_holds_the_first_step_until_enough_readers():
+    n = Node(wait_for_subscribers=2)
+    try:
+        n.core.start()
+        n.answer()
+        assert n.world.steps == 0  # one reader: still waiting
+        n.readers = 2
+        n.answer()
+        assert n.world.steps == 1
+    finally:
+        n.close()
+
+
+def test_realtime_holds_the_last_command_then_zero_torque_after_command_timeout():
+    n = Node(mode="realtime")
+    try:
+        n.core.start()
+        n.core.tick_realtime()  # no command yet: brakes (the arm does not move)
+        q_brake = n.world.state()[0].copy()
+        np.testing.assert_allclose(q_brake, Q0, atol=1e-9)
+        n.core.on_command("", [1.0] * 7)
+        n.core.tick_realtime()
+        assert n.world.applied.tolist() == [1.0] * 7
+        n.t += n.core.command_timeout + 0.01
+        n.core.tick_realtime()
+        assert n.world.applied.tolist() == [0.0] * 7
+        assert ("warning", "no command for 0.1 s: zero torque") in n.log.lines
+    finally:
+        n.close()
+
+
+def test_the_urdf_comes_from_robot_description_then_urdf_path_then_robot(tmp_path):
+    from motion_control.core.robots import builtin_urdf_path
+
+    xarm = builtin_urdf_path("xarm6")
+    w, what, tmp = load_world({"robot_description": xarm.read_text()}, Log())
+    assert what == "robot_description" and w.n == 6
+    w.close()
+    tmp.cleanup()
+    w, what, _ = load_world({"urdf_path": str(xarm), "robot": "panda"}, Log())
+    assert w.n == 6 and what.endswith("xarm6_robot.urdf")
+    w.close()
+    with pytest.raises(ValueError, match="unknown robot 'nope'"):
+        load_world({"robot": "nope"}, Log())
+    with pytest.raises(ValueError, match="robot_description is not a URDF"):
+        load_world({"robot_description": "<robot"}, Log())
+    from motion_control.core.errors import SettingsError
+
+    with pytest.raises(SettingsError, match="mode must be one of 'lockstep', 'realtime'"):
+        load_world({"mode": "fast"}, Log())

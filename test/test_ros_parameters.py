@@ -54,7 +54,7 @@ def test_every_law_switches_through_set_parameters_and_takes_effect(system):
         system.probe.wait_for(lambda n=name: system.latest_diag().get("law") == n, 5,
                               f"diagnostics to report {name}")
         if name in ("pid", "pid_inverse_dynamics"):
-            continue  # their integral is internal; the refusals below cover their gains
+            continue  # ∫e is internal: test_controller_core checks their torques exactly
         states = {stamp(s): s for s in system.states[-300:]}
         checked = 0
         for ref in system.references[-50:]:

@@ -338,7 +338,6 @@ def test_se3_integral_removes_the_pose_error_a_constant_disturbance_leaves():
 def test_task_law_refusals_name_the_problem():
     model = RobotModel.from_builtin("iiwa")
     with pytest.raises(ModelError, match="frame 'no_such_link' is not in the model"):
-        default_task_config(model, "no_such_link")
         make_law("task_inverse_dynamics", model, make_gains(7),
                  task=default_task_config(model, "no_such_link"))
     with pytest.raises(GainError, match=r"task.kp has 4 values; give 1 or 6"):
@@ -411,3 +410,82 @@ def test_se3_integral_at_the_routh_hurwitz_boundary_is_refused():
                  gains=make_task_gains(kp=kp, kv=kv, ki=kp * kv))
     task_law("xarm6", "se3_inverse_dynamics", gains=make_task_gains(kp=kp, kv=kv,
                                                                      ki=0.99 * kp * kv))
+
+
+def test_a_6dof_arm_near_a_singularity_runs_the_damped_inverse_with_no_posture_term():
+    """xarm6 near its wrist singularity: y = Jᵀ(J Jᵀ + λ² I)⁻¹ (a − J̇q̇), λ² = λ_max²(1 −
+    w/w₀)², and nothing else (a 6-DoF arm has no null space to hold a posture in)."""
+    model, law = task_law("xarm6", "task_inverse_dynamics")
+    q = Q0["xarm6"].copy()
+    q[4] = 1e-3  # joint 5 near 0: the wrist axes line up
+    v = np.array([0.1, -0.1, 0.2, 0.1, 0.05, -0.1])
+    frame = law.task.frame
+    J = model.frame_jacobian(q, frame)
+    w = np.sqrt(np.linalg.det(J @ J.T))
+    assert w < law.task.manipulability_threshold
+    lam2 = law.task.damping**2 * (1 - w / law.task.manipulability_threshold) ** 2
+    T_d = model.frame_placement(q, frame)
+    z = np.zeros(6)
+    tau = law.torque(q, v, T_d, z, z, 0.0)
+    # at the target (e = 0), b = the orientation error's [p̈*; ω̇*]; J̇q̇ by finite differences
+    h = 1e-6
+    Jdot_v = (model.frame_jacobian(q + h * v, frame) - model.frame_jacobian(q - h * v, frame)) \
+        @ v / (2 * h)
+    V = J @ v  # [ṗ; ω]: J̇q̇ above is d/dt(J) q̇, the classical acceleration at q̈ = 0
+    e, de, b = law.task.orientation.evaluate6(T_d, V, T_d, z, z, law.tkp, law.tkv)
+    y = J.T @ np.linalg.solve(J @ J.T + lam2 * np.eye(6), b - Jdot_v)
+    np.testing.assert_allclose(tau, model.inverse_dynamics(q, v, y), atol=1e-6)
+
+
+def test_a_task_integral_limit_of_zero_is_refused():
+    with pytest.raises(GainError, match="task.integral_limit must be positive"):
+        make_task_gains(integral_limit=0.0)
+
+
+@pytest.mark.parametrize("orientation", ORIENTATIONS)
+def test_task_pd_gravity_uses_the_rate_matrix_of_its_own_orientation_error(orientation):
+    """τ = J_gᵀ [K_p e_p − K_v ṗ; Bᵀ(K_p e_R + K_v ė_R)] + g(q), ė_R = −B ω. Euler ZYX: B =
+    −∂e_R/∂θ, the derivative of the representation's own error along a base-frame rotation of
+    R (finite differences, R_d fixed), which for method 2 depends on R_d too. Axis-angle and
+    quaternion: the seed's rate, ė_R the angular-velocity error, B = I (base) or Rᵀ (EE)."""
+    model, law = task_law("xarm6", "task_pd_gravity", orientation,
+                          gains=make_task_gains(kp=[30.0, 40.0, 50.0, 6.0, 7.0, 8.0],
+                                                kv=[3.0, 4.0, 5.0, 0.6, 0.7, 0.8]))
+    orient = law.task.orientation
+    q = Q0["xarm6"] + np.array([0.1, -0.2, 0.15, 0.3, -0.25, 0.2])
+    v = np.array([0.3, -0.2, 0.1, 0.4, -0.3, 0.2])
+    T = model.frame_placement(q, law.task.frame)
+    T_d = pin.SE3(pin.exp3(np.array([0.3, -0.2, 0.25])) @ T.rotation,
+                  T.translation + np.array([0.02, -0.03, 0.01]))
+    z = np.zeros(6)
+
+    def rotation_error(R):
+        T_R = pin.SE3(R, T.translation)
+        return orient.evaluate6(T_R, z, T_d, z, z, law.tkp, law.tkv)[0][3:]
+
+    h = 1e-6
+    B = -np.column_stack([(rotation_error(pin.exp3(h * np.eye(3)[k]) @ T.rotation)
+                           - rotation_error(pin.exp3(-h * np.eye(3)[k]) @ T.rotation)) / (2 * h)
+                          for k in range(3)])
+    if orientation[0] != "euler_zyx":  # the seed's first-order rate
+        B = np.eye(3) if orientation[2] == "base" else T.rotation.T
+    J = model.frame_jacobian(q, law.task.frame)
+    V = J @ v
+    g = law.task.gains
+    f_p = g.kp[:3] * (T_d.translation - T.translation) - g.kv[:3] * V[:3]
+    f_R = g.kp[3:] * rotation_error(T.rotation) - g.kv[3:] * (B @ V[3:])
+    expected = J.T @ np.concatenate((f_p, B.T @ f_R)) + model.gravity(q)
+    np.testing.assert_allclose(law.torque(q, v, T_d, z, z, 0.0), expected, atol=1e-6)
+
+
+def test_a_non_finite_task_reference_is_refused_naming_it():
+    from motion_control.core.errors import StateError
+
+    model, law = task_law("xarm6", "task_inverse_dynamics")
+    loop = ControlLoop(law)
+    q, z = Q0["xarm6"], np.zeros(6)
+    T_bad = pin.SE3(np.eye(3), np.array([np.nan, 0.0, 0.5]))
+    with pytest.raises(StateError, match="non-finite reference pose"):
+        loop.step(q, z, T_bad, z, z, 0.001)
+    with pytest.raises(StateError, match="non-finite reference twist"):
+        loop.step(q, z, law.pose(q), np.full(6, np.inf), z, 0.001)

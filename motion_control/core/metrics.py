@@ -35,7 +35,7 @@ def segment(law: str, t: np.ndarray, e: np.ndarray, saturations: int = 0,
 
 def table(segments: Sequence[Segment]) -> str:
     """A Markdown table, one row per segment."""
-    rows = ["| law | duration [s] | RMS ‖e‖ [rad] | max |e_i| [rad] | saturated steps | "
+    rows = ["| law | duration [s] | RMS ‖e‖ [rad] | max ‖e‖∞ [rad] | saturated steps | "
             "loop rate [Hz] |", "|---|---:|---:|---:|---:|---:|"]
     for s in segments:
         rate = "-" if not np.isfinite(s.loop_rate) else f"{s.loop_rate:,.0f}"

@@ -171,6 +171,11 @@ def test_the_effort_clamp_takes_each_joints_own_limit(model):
     cmd = state(core, Q0 - 0.005, np.zeros(7), 2 * H)  # 5 N·m: inside every limit
     np.testing.assert_allclose(cmd, 5.0)
     assert core.loop.saturations == 1
+    cmd = state(core, Q0 + 0.035, np.zeros(7), 3 * H)  # −35 N·m: the lower limits
+    np.testing.assert_allclose(cmd, -np.minimum(35.0, limit[model.user_order]))
+    assert core.loop.saturations == 2
+    with pytest.raises(ValueError, match="effort_limit must be 1 or 7 positive values"):
+        core.loop.set_effort_limit([0.0] * 7)
 
 
 @pytest.mark.parametrize("drop", [False, True])
@@ -539,14 +544,15 @@ def test_repr_of_the_value_types_says_what_they_are(model):
 
 
 def test_a_saturated_move_that_makes_progress_does_not_trip_the_guard(model):
-    """Joint 1 (no gravity load) stepped 0.8 rad with a 20 N·m limit under pd_gravity (each
-    joint's torque its own): the command saturates window after window while the error
-    ‖q_d − q‖ falls, so the guard stays armed."""
+    """Joint 1 (no gravity load) moved 0.8 rad in 10 ms with a 20 N·m limit under pd_gravity
+    (each joint's torque its own), starting just after a window closed: the command saturates
+    window after window and the error first rises (the reference outruns the arm), but the
+    arm closes in on the reference, so the guard stays armed."""
     limit = [20.0] + [300.0] * 6
     core = make_core(model, controller="pd_gravity", effort_limit=limit)
     plant = Plant(core, effort_limit=limit)
     try:
-        plant.run(0.05)
+        plant.run(0.205)  # two unsaturated windows first: the next one starts from their error
         assert core.on_trajectory(JOINTS, [Point(Q0 + np.array([0.8] + [0.0] * 6), (), (),
                                                  0.01)]) is None
         saturated = core.loop.saturations
@@ -556,3 +562,33 @@ def test_a_saturated_move_that_makes_progress_does_not_trip_the_guard(model):
         assert abs(plant.q()[0] - Q0[0] - 0.8) < 0.05  # and it got there
     finally:
         plant.close()
+
+
+def test_a_hold_the_actuators_cannot_give_trips_the_window_rule(model):
+    """The shoulder limited to 10 N·m against 33 N·m of gravity: saturated throughout, the
+    error growing, speeds still low: the guard's second rule (not the speed rule) trips."""
+    limit = [300.0, 10.0] + [300.0] * 5
+    assert abs(model.gravity(Q0)[1]) > 30
+    core = make_core(model, controller="pd_gravity", effort_limit=limit)
+    plant = Plant(core, effort_limit=limit)
+    try:
+        plant.run(0.3)
+        assert core.tripped is not None and "saturated in" in core.tripped, core.tripped
+        assert np.abs(core.v).max() < 5.0
+    finally:
+        plant.close()
+
+
+def test_a_non_finite_reference_is_refused_naming_what_is_not_finite(model):
+    from motion_control.core.errors import StateError
+    from motion_control.core.gains import make_gains
+    from motion_control.core.laws import make_law
+    from motion_control.core.loop import ControlLoop
+
+    loop = ControlLoop(make_law("inverse_dynamics", model, make_gains(7, kp=1.0, kv=0.1)))
+    z = np.zeros(7)
+    for name, args in (("position", (np.full(7, np.nan), z, z)),
+                       ("velocity", (Q0, np.full(7, np.inf), z)),
+                       ("acceleration", (Q0, z, np.full(7, np.nan)))):
+        with pytest.raises(StateError, match=f"non-finite reference {name}"):
+            loop.step(Q0, z, *args, 0.001)

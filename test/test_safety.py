@@ -254,18 +254,23 @@ def test_a_run_away_trips_the_guard_before_any_joint_passes_its_velocity_limit(c
 def test_the_guard_window_rule_trips_on_saturation_without_progress():
     from motion_control.core.guard import DivergenceGuard
     g = DivergenceGuard(np.full(2, 10.0))
-    g.start(0.5)
+    g.start()
     steps = int(round(WINDOW / H))
     for _ in range(steps - 1):
         assert not g.observe([0.0, 0.0], True, H)
     assert g.observe([0.0, 0.0], True, H)
-    assert g.close_window(0.5)  # saturated all along, error not falling
-    assert "did not fall" in g.reason
+    assert g.close_window(0.5, 0.5)  # saturated all along, the arm no closer
+    assert "got no closer to the reference (0.5 -> 0.5)" in g.reason
     g.reset()
-    g.start(0.5)
+    g.start()
     for _ in range(steps):
         g.observe([0.0, 0.0], True, H)
-    assert not g.close_window(0.4)
+    assert not g.close_window(0.5, 0.4)  # saturated, but closing in
+    g.reset()
+    g.start()
+    for _ in range(steps):
+        g.observe([0.0, 0.0], False, H)
+    assert not g.close_window(0.5, 0.6)  # no closer, but not saturated: a hard move
     g.reset()
     assert not g.observe([9.9, -9.9], False, H) and g.reason is None  # below the limit
     g.observe([0.0, -10.5], False, H)

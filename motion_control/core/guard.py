@@ -3,10 +3,13 @@
 Rule (both in plant time, so lockstep runs are deterministic):
 1. speed: some joint faster than its URDF velocity limit;
 2. no progress: over a window of WINDOW seconds, the command was clamped in at least
-   SATURATED_SHARE of the steps and the error norm (joint ‖q_d − q‖, or the task law's ‖e‖)
-   at the window's end is not below its value at the window's start.
-A large step under inverse dynamics saturates but its error falls window after window; a loop
-that diverges, or chatters at the limits, or cannot reach its reference, trips.
+   SATURATED_SHARE of the steps and the arm got no closer to the reference: its distance to
+   the reference as it is at the window's end (joint ‖q_d − q‖, or the pose error of the task
+   frame) is not below the distance from where the arm was at the window's start.
+A large step under inverse dynamics saturates but the arm closes in window after window; so
+does a reference that moves faster than the saturated arm can follow (its error rises, but
+the arm moves towards it). A loop that diverges, chatters at the limits, or cannot reach its
+reference (the arm stays, or falls away), trips.
 """
 
 from __future__ import annotations
@@ -44,8 +47,7 @@ class DivergenceGuard:
         self._t = 0.0
         self._steps = 0
         self._saturated = 0
-        self._error_start: float | None = None
-        self.started = False  # the error at the first window's start is known (``start``)
+        self.started = False  # the first window's start is known (``start``)
 
     def observe(self, v_list: list[float], saturated: bool, dt: float) -> bool:
         """One step: rule 1 on the state's q̇ (a list), and the window's count; True when a
@@ -67,23 +69,22 @@ class DivergenceGuard:
             self.reason = (f"joint index {i} moves at {v_list[i]:.3g} rad/s, beyond its URDF "
                            f"velocity limit ({self.limit[i]:.3g} rad/s)")
 
-    def start(self, error_norm: float) -> None:
-        """The error when the judgement starts (the first step after ``reset``)."""
-        self._error_start = error_norm
+    def start(self) -> None:
+        """The judgement starts (the first step after ``reset``); the loop keeps where the
+        arm was."""
         self.started = True
 
-    def close_window(self, error_norm: float) -> bool:
-        """Rule 2 at a window's end; True when it trips."""
+    def close_window(self, distance_then: float, distance_now: float) -> bool:
+        """Rule 2 at a window's end, given the distance to the reference as it is now from
+        where the arm was at the window's start, and from where it is; True when it trips."""
         share = self._saturated / max(self._steps, 1)
-        start = self._error_start
         self._t, self._steps, self._saturated = 0.0, 0, 0
-        self._error_start = error_norm
-        if start is None or not math.isfinite(error_norm):
+        if not (math.isfinite(distance_then) and math.isfinite(distance_now)):
             return False
-        if share >= SATURATED_SHARE and error_norm >= start:
+        if share >= SATURATED_SHARE and distance_now >= distance_then:
             self.reason = (f"the command was saturated in {100 * share:.0f} % of the last "
-                           f"{WINDOW:g} s and the error did not fall ({start:.3g} -> "
-                           f"{error_norm:.3g}): the arm cannot follow this reference with "
-                           f"these gains")
+                           f"{WINDOW:g} s and the arm got no closer to the reference "
+                           f"({distance_then:.3g} -> {distance_now:.3g}): it cannot follow "
+                           f"this reference with these gains and effort limits")
             return True
         return False

@@ -30,6 +30,7 @@ class ControlLoop:
         self.saturations = 0
         self.steps = 0
         self.guard = DivergenceGuard(law.robot.velocity_limit)
+        self._window_q = np.zeros(n)  # where the arm was when the guard's window began
 
     def set_effort_limit(self, limit: np.ndarray) -> None:
         """τ_max (n,), all > 0; inf means unlimited."""
@@ -70,7 +71,8 @@ class ControlLoop:
         free = self._free
         guard = self.guard
         if not guard.started:
-            guard.start(self.law.error_norm(q, q_d))
+            guard.start()
+            self._window_q = q.copy()
         if max(values) <= free and min(values) >= -free:
             if guard.observe(v.tolist(), False, dt):
                 self._close_window(q, q_d)
@@ -84,7 +86,10 @@ class ControlLoop:
         return out
 
     def _close_window(self, q: np.ndarray, q_d) -> None:
-        self.guard.close_window(self.law.error_norm(q, q_d))
+        """Rule 2: did the arm get closer to the reference (as it is now) over the window?"""
+        law = self.law
+        self.guard.close_window(law.distance(self._window_q, q_d), law.distance(q, q_d))
+        self._window_q = q.copy()
 
     def _raise_non_finite(self, q, v, q_d, v_d, a_d) -> None:
         check_state(q, v)

@@ -55,8 +55,9 @@ class ControlLaw:
                a_d: np.ndarray, dt: float) -> np.ndarray:
         raise NotImplementedError
 
-    def error_norm(self, q: np.ndarray, q_d: np.ndarray) -> float:
-        """‖e‖ = ‖q_d − q‖, what the divergence guard watches."""
+    def distance(self, q: np.ndarray, q_d: np.ndarray) -> float:
+        """‖q_d − q‖: how far the configuration q is from the reference (the guard's
+        measure of progress)."""
         return float(np.linalg.norm(q_d - q))
 
     @staticmethod

@@ -148,9 +148,13 @@ class TaskLaw(ControlLaw):
                A_d: np.ndarray, dt: float) -> np.ndarray:
         raise NotImplementedError
 
-    def error_norm(self, q: np.ndarray, T_d: pin.SE3) -> float:
-        """‖[e_p; e_R]‖ of the last torque() call (the task error)."""
-        return float(np.linalg.norm(self.error))
+    def distance(self, q: np.ndarray, T_d: pin.SE3) -> float:
+        """‖log(T(q)⁻¹ T_d)‖: how far the task frame at q is from the reference pose (m and
+        rad; the guard's measure of progress). Forward kinematics on the law's data, which
+        every torque() call recomputes."""
+        pin.forwardKinematics(self.model, self.data, q)
+        T = pin.updateFramePlacement(self.model, self.data, self.fid)
+        return float(np.linalg.norm(pin.log6(T.actInv(T_d)).vector))
 
     @staticmethod
     def non_finite_reference(T_d: pin.SE3, V_d: np.ndarray, A_d: np.ndarray) -> str:

@@ -29,6 +29,7 @@ import json, sys, time
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
+from motion_control.ros.messages import stamp_to_sec
 rclpy.init()
 node = rclpy.create_node("two_host_probe")
 seen = {"sim_time": -1.0, "diag": {}}

@@ -127,8 +127,11 @@ class SimNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """``sim`` executable."""
-    from motion_control.ros.run import executor_choice, run
+    from motion_control.ros.run import executor_choice, print_help, run
 
+    summary = "sim_bridge: a pybullet arm behind /joint_states and /effort_controller/commands."
+    if print_help(args, "sim", summary, SIM):
+        return 0
     return run([SimNode], args, executor=executor_choice(args))
 
 

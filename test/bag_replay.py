@@ -16,7 +16,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from motion_control.bag.reader import Bag
 
-from ros_helpers import CONFIG, Probe, Proc, fresh_domain
+from ros_helpers import CONFIG, Probe, Proc, assert_clean_exit, fresh_domain
 
 GOLDEN_PARAMS = CONFIG.parent / "test" / "data" / "iiwa_explicit_gains.yaml"  # as recorded
 
@@ -103,5 +103,5 @@ def replay(bag: Bag, tmp_path: Path, extra_args: tuple[str, ...] = (), limit: in
         code = ctl.stop()
         out = ctl.output()
         probe.close()
-    assert code == 0 and "Traceback" not in out, out
+    assert_clean_exit(ctl, code, out)
     return commands, expected, out

@@ -35,9 +35,20 @@ BIN = Path(sys.executable).parent
 CONFIG = Path(__file__).resolve().parent.parent / "config"
 
 
+#: this session's domain ids, each used once before any repeats. Drawn at random per test they
+#: collided (16 draws from 100 ids: ~70 % for some pair), and a process a test had killed with
+#: SIGKILL stays a matched reader in its domain until its DDS lease expires: a later test's
+#: reliable writer there waited on it (seen: `replay --fast` stalled 5 s, 1 run in 4).
+_DOMAINS = [d for d in random.Random(time.time_ns() ^ os.getpid()).sample(range(100, 200), 100)
+            if str(d) != os.environ.get("ROS_DOMAIN_ID")]  # the run's own stays the run's
+
+
 def fresh_domain() -> int:
-    """A DDS domain id for one test (100–199), so runs and tests never hear each other."""
-    return random.Random(time.time_ns() ^ os.getpid()).randrange(100, 200)
+    """A DDS domain id for one test (100–199), never one an earlier test of this session had
+    (until all 100 are used), so runs and tests never hear each other."""
+    d = _DOMAINS.pop(0)
+    _DOMAINS.append(d)
+    return d
 
 
 def ros_env(domain: int) -> dict[str, str]:
@@ -306,10 +317,16 @@ def probe_command(data) -> Float64MultiArray:
         label=PROBE_LABEL)]), data=[float(x) for x in data])
 
 
+#: what a clean stop never prints: a Python traceback, or the EventsExecutor's report of a
+#: callback that failed because rclpy was shut down under it (FATAL, then a WARN with a stack)
+UNCLEAN = ("Traceback", "[FATAL]", "Error occurred at:", "context is invalid")
+
+
 def assert_clean_exit(proc: Proc, code, out: str) -> None:
-    """No traceback, and exit 0 — or -9 only for a process the test killed itself (a node
-    hanging on SIGINT is killed by stop() and fails here)."""
-    assert "Traceback" not in out, f"{proc.name}:\n{out}"
+    """None of UNCLEAN in the output, and exit 0 — or -9 only for a process the test killed
+    itself (a node hanging on SIGINT is killed by stop() and fails here)."""
+    for mark in UNCLEAN:
+        assert mark not in out, f"{proc.name} printed {mark!r}:\n{out}"
     assert code == 0 or (code == -signal.SIGKILL and proc.killed), \
         f"{proc.name} exited {code}:\n{out}"
 

@@ -21,7 +21,7 @@ from motion_control.bag.definitions import full_text
 from motion_control.cli.record import message_class
 
 from bag_replay import replay
-from ros_helpers import BIN, Probe, Proc, fresh_domain, ros_env
+from ros_helpers import BIN, Probe, Proc, Session, assert_clean_exit, fresh_domain, ros_env
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -142,11 +142,11 @@ def test_record_stops_cleanly_on_sigint_and_loses_nothing(tmp_path):
         probe.spin_for(0.5)
         publish_numbers(probe, pub, 0, 2000)
         probe.spin_for(0.5)
-        assert rec.stop(signal.SIGINT) == 0, rec.output()
+        code = rec.stop(signal.SIGINT)
     finally:
         rec.stop()
         probe.close()
-    assert "Traceback" not in rec.output()
+    assert_clean_exit(rec, code, rec.output())
     assert recorded_numbers(out) == list(range(2000))  # every one, in order
     check_bag(out)
 
@@ -209,6 +209,24 @@ def test_replay_publishes_with_the_original_timing(tmp_path):
     # half speed: twice as long (never faster; a loaded machine may make it a little slower)
     assert 0.9 * span / 0.5 < got[-1] - got[0] < 1.6 * span / 0.5, (got[-1] - got[0], span)
 
+
+
+def test_replay_and_record_stop_cleanly_on_ctrl_c_mid_publish(tmp_path):
+    """SIGINT while replay publishes in a loop and record writes: exit 0, no traceback, no
+    FATAL (rclpy's own handler invalidated the context under the publish call)."""
+    with Session(tmp_path) as session:
+        rec = session.start("record", "-o", str(tmp_path / "bag"), "--quiet", "/joint_states")
+        rep = session.start("replay", str(GOLDEN[0]), "--loop", "--fast")
+        got: list[int] = []
+        session.probe.node.create_subscription(JointState, "/joint_states",
+                                               lambda m: got.append(1), 1000)
+        try:
+            session.probe.wait_for(lambda: len(got) > 2000, 60, "replay publishing")
+        except AssertionError as exc:
+            raise AssertionError(f"{exc}: {len(got)} states; replay: {rep.output()[-1500:]}; "
+                                 f"record: {rec.output()[-500:]}") from None
+        assert rep.stop(signal.SIGINT) == 0 and rec.stop(signal.SIGINT) == 0
+    check_bag(tmp_path / "bag")
 
 # --------------------------------------------------------------------------- bad bags
 def test_bad_bags_give_clear_errors_and_no_traceback(tmp_path):

@@ -114,3 +114,22 @@ def test_robot_description_alone_brings_up_sim_and_controller_on_that_arm(tmp_pa
                 assert np.abs(q - q0).max() < 0.01, (law, q - q0)
         assert "joint(s)" not in ctl.output()
         assert "xarm6" in ctl.output()  # the model the controller built is the xarm6
+
+
+@pytest.mark.parametrize(("exe", "schema"), [("controller", "CONTROLLER"), ("sim", "SIM")])
+def test_help_prints_every_parameter_and_starts_no_node(exe, schema):
+    import subprocess
+
+    from motion_control.core import parameters
+    from sim_bridge.parameters import SIM
+
+    from ros_helpers import BIN, ros_env
+
+    params = parameters.CONTROLLER if schema == "CONTROLLER" else SIM
+    r = subprocess.run([str(BIN / exe), "--help"], capture_output=True, text=True, timeout=60,
+                       env=ros_env(fresh_domain()))
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith(f"usage: {exe} [--ros-args")
+    for p in params:
+        assert f"  {p.name} ({p.kind}, default {p.default!r}" in r.stdout, p.name
+    assert "[INFO]" not in r.stdout + r.stderr  # no node came up

@@ -115,10 +115,11 @@ def message_class(type_name: str):
 def main(argv: list[str] | None = None) -> int:
     import rclpy
     from rclpy.executors import ExternalShutdownException
+    from rclpy.signals import SignalHandlerOptions
     from rclpy.utilities import remove_ros_args
 
     from motion_control.bag.writer import BagWriter
-    from motion_control.ros.run import close, make_executor
+    from motion_control.ros.run import StopSignals, close, make_executor
 
     argv = list(sys.argv if argv is None else argv)
     ap = argparse.ArgumentParser(prog="record", description=__doc__,
@@ -139,33 +140,34 @@ def main(argv: list[str] | None = None) -> int:
     except (FileExistsError, OSError) as exc:
         print(f"record: {exc}", file=sys.stderr)
         return 2
-    rclpy.init(args=argv)
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("recorder")
     executor = make_executor("events")
     executor.add_node(node)
     rec = Recorder(node, writer, None if args.all else (args.topics or list(DEFAULT_TOPICS)))
     t0 = time.monotonic()
     next_discovery = next_progress = 0.0
-    try:
-        while rclpy.ok():
-            now = time.monotonic()
-            if now >= next_discovery:
-                rec.discover()
-                next_discovery = now + 0.5
-            if not args.quiet and now >= next_progress:
-                print(f"\r[record] {rec.progress()}", end="", file=sys.stderr, flush=True)
-                next_progress = now + 1.0
-            if args.max_duration and now - t0 >= args.max_duration:
-                break
-            executor.spin_once(timeout_sec=0.05)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception as exc:  # noqa: BLE001
-        if rclpy.ok():
-            print(f"\nrecord: {type(exc).__name__}: {exc}", file=sys.stderr)
-    finally:
-        writer.close()
-        close(executor, [node])
+    with StopSignals() as stop:  # Ctrl-C / SIGTERM end the loop; the bag is then closed
+        try:
+            while rclpy.ok() and not stop.requested:
+                now = time.monotonic()
+                if now >= next_discovery:
+                    rec.discover()
+                    next_discovery = now + 0.5
+                if not args.quiet and now >= next_progress:
+                    print(f"\r[record] {rec.progress()}", end="", file=sys.stderr, flush=True)
+                    next_progress = now + 1.0
+                if args.max_duration and now - t0 >= args.max_duration:
+                    break
+                executor.spin_once(timeout_sec=0.05)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        except Exception as exc:  # noqa: BLE001
+            if rclpy.ok():
+                print(f"\nrecord: {type(exc).__name__}: {exc}", file=sys.stderr)
+        finally:
+            writer.close()
+            close(executor, [node])
     if not args.quiet:
         print(f"\r[record] {rec.progress()}", file=sys.stderr)
     print(f"record: {writer.message_count} messages in {out}/")

@@ -16,13 +16,36 @@ import time
 
 from motion_control.bag.reader import BagError, read_bag
 from motion_control.cli.record import message_class
-from motion_control.ros.run import wait_for_subscribers
+from motion_control.ros.run import StopSignals, wait_for_subscribers
+
+#: --fast publishes reliably with KEEP_ALL: a slow reader makes Fast DDS refuse a sample after
+#: its blocking time ("cannot publish data"), which crashed the replay; it now waits and retries
+BACKPRESSURE_LIMIT = 5.0  # s a reader may stall the replay before it gives up
+
+
+def publish(pub, msg, stop) -> None:
+    """``pub.publish(msg)``, retried while a reliable reader is slow to acknowledge."""
+    from rclpy._rclpy_pybind11 import RCLError
+
+    end = time.monotonic() + BACKPRESSURE_LIMIT
+    while True:
+        try:
+            pub.publish(msg)
+            return
+        except RCLError:
+            if stop.requested:
+                return
+            if time.monotonic() > end:
+                raise RuntimeError(f"a reader of {pub.topic_name} acknowledged nothing for "
+                                   f"{BACKPRESSURE_LIMIT:g} s") from None
+            time.sleep(0.005)
 
 
 def main(argv: list[str] | None = None) -> int:
     import rclpy
     from rclpy.executors import ExternalShutdownException
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from rclpy.signals import SignalHandlerOptions
     from rclpy.utilities import remove_ros_args
     from rosgraph_msgs.msg import Clock
 
@@ -63,7 +86,7 @@ def main(argv: list[str] | None = None) -> int:
     if not messages:
         print("replay: nothing to replay", file=sys.stderr)
         return 0
-    rclpy.init(args=argv)
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("replay")
     qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
     if args.fast:
@@ -71,39 +94,45 @@ def main(argv: list[str] | None = None) -> int:
                          reliability=ReliabilityPolicy.RELIABLE)
     pubs = {t: node.create_publisher(classes[t], t, qos) for t in topics}
     clock = node.create_publisher(Clock, "/clock", 10) if args.clock else None
-    try:
-        if wait_for_subscribers(node, list(pubs.values()), args.wait):
-            # a writer sees a reader before the reader has matched it: let discovery settle,
-            # or the first messages are dropped (ros2 bag play has --delay for this)
-            end = time.monotonic() + 0.3
-            while time.monotonic() < end:
-                rclpy.spin_once(node, timeout_sec=0.05)
-        while True:
-            t_bag0, t_wall0 = messages[0].log_time, time.monotonic()
-            for m in messages:
-                if not args.fast:
-                    due = t_wall0 + (m.log_time - t_bag0) * 1e-9 / args.rate
-                    delay = due - time.monotonic()
-                    if delay > 0:
-                        time.sleep(delay)
-                if clock is not None:
-                    c = Clock()
-                    c.clock.sec, c.clock.nanosec = divmod(m.log_time, 1_000_000_000)
-                    clock.publish(c)
-                pubs[m.topic].publish(m.data)
-            if not args.loop:
-                break
-        from rclpy.duration import Duration
+    with StopSignals() as stop:  # Ctrl-C ends the replay between two messages
+        try:
+            if wait_for_subscribers(node, list(pubs.values()), args.wait):
+                # a writer sees a reader before the reader has matched it: let discovery settle,
+                # or the first messages are dropped (ros2 bag play has --delay for this)
+                end = time.monotonic() + 0.3
+                while time.monotonic() < end:
+                    rclpy.spin_once(node, timeout_sec=0.05)
+            while True:
+                t_bag0, t_wall0 = messages[0].log_time, time.monotonic()
+                for m in messages:
+                    if stop.requested:
+                        return 0
+                    if not args.fast:
+                        due = t_wall0 + (m.log_time - t_bag0) * 1e-9 / args.rate
+                        delay = due - time.monotonic()
+                        if delay > 0:
+                            time.sleep(delay)
+                    if clock is not None:
+                        c = Clock()
+                        c.clock.sec, c.clock.nanosec = divmod(m.log_time, 1_000_000_000)
+                        clock.publish(c)
+                    publish(pubs[m.topic], m.data, stop)
+                if not args.loop or stop.requested:
+                    break
+            from rclpy.duration import Duration
 
-        for pub in pubs.values():  # a writer destroyed early drops its unacknowledged samples
-            pub.wait_for_all_acked(Duration(seconds=2.0))
-        print(f"replay: published {len(messages)} messages on {len(pubs)} topics")
-        return 0
-    except (KeyboardInterrupt, ExternalShutdownException):
-        return 0
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+            for pub in pubs.values():  # a writer destroyed early drops its unacknowledged samples
+                pub.wait_for_all_acked(Duration(seconds=2.0))
+            print(f"replay: published {len(messages)} messages on {len(pubs)} topics")
+            return 0
+        except (KeyboardInterrupt, ExternalShutdownException):
+            return 0
+        except RuntimeError as exc:
+            print(f"replay: {exc}", file=sys.stderr)
+            return 1
+        finally:
+            node.destroy_node()
+            rclpy.try_shutdown()
 
 
 if __name__ == "__main__":

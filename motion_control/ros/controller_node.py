@@ -176,8 +176,12 @@ class ControllerNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """``controller`` executable."""
-    from motion_control.ros.run import executor_choice, run
+    from motion_control.ros.run import executor_choice, print_help, run
 
+    summary = ("motion_controller: one effort command per /joint_states message, by the law "
+               "the `controller` parameter names.")
+    if print_help(args, "controller", summary, parameters.CONTROLLER):
+        return 0
     return run([ControllerNode], args, executor=executor_choice(args))
 
 

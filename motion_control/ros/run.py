@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -9,6 +10,7 @@ from collections.abc import Callable, Sequence
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 SPIN_TIMEOUT = 0.1  # s. EventsExecutor here needs a timeout to hear other processes.
 
@@ -34,6 +36,29 @@ def executor_choice(args: Sequence[str] | None) -> str:
     return "events"
 
 
+def print_help(args: Sequence[str] | None, prog: str, summary: str, params) -> bool:
+    """``-h``/``--help`` before ``--ros-args``: print the usage and every parameter of the
+    schema ``params`` (type, default, range, description), return True; else False."""
+    argv = list(sys.argv if args is None else args)[1:]
+    argv = argv[:argv.index("--ros-args")] if "--ros-args" in argv else argv
+    if not {"-h", "--help"} & set(argv):
+        return False
+    lines = [f"usage: {prog} [--ros-args [--params-file FILE] [-p NAME:=VALUE] [-r FROM:=TO]]",
+             "", summary, "", "parameters (ros2 param describe shows the same):"]
+    for p in params:
+        rng = p.range_text().replace("\\|", "|").replace("`", "")
+        extra = ", ".join(x for x in (p.unit, rng, p.constraint,
+                                      "read-only" if p.read_only else "") if x)
+        lines.append(f"  {p.name} ({p.kind}, default {p.default!r}"
+                     f"{', ' + extra if extra else ''})")
+        lines.append(f"      {p.description}")
+    try:
+        print("\n".join(lines))
+    except BrokenPipeError:  # `controller --help | head`
+        sys.stderr.close()
+    return True
+
+
 def wait_for_subscribers(node: Node, publishers, timeout: float) -> bool:
     """Spin ``node`` until every publisher has a subscriber, at most ``timeout`` s."""
     end = time.monotonic() + timeout
@@ -44,50 +69,72 @@ def wait_for_subscribers(node: Node, publishers, timeout: float) -> bool:
     return True
 
 
-def _shutting_down(grace: float = 0.5) -> bool:
-    """True if rclpy is shut down now or within ``grace`` s (a signal being handled)."""
-    end = time.monotonic() + grace
-    while time.monotonic() < end:
-        if not rclpy.ok():
-            return True
-        time.sleep(0.01)
-    return not rclpy.ok()
+class StopSignals:
+    """SIGINT and SIGTERM set ``requested`` instead of shutting rclpy down under a callback.
+
+    rclpy's own handlers invalidate the context at once, while a callback may be publishing:
+    Fast DDS then fails that publish and the EventsExecutor logs it as FATAL with a stack
+    trace (seen on 3 of 4 stops). Here the spin loop sees the request, leaves, and close()
+    stops the executor before rclpy shuts down.
+    """
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._previous = {}
+
+    def __enter__(self) -> StopSignals:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def _handle(self, signum, frame) -> None:
+        self.requested = True
+
+    def __exit__(self, *exc) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
 
 
 def run(factories: Sequence[Callable[[], Node]], args: Sequence[str] | None = None,
         executor: str = "events") -> int:
-    """Init rclpy with ``args`` (sys.argv: --ros-args), build nodes, spin until shut down."""
-    rclpy.init(args=list(sys.argv if args is None else args))
+    """Init rclpy with ``args`` (sys.argv: --ros-args), build nodes, spin until SIGINT or
+    SIGTERM (then stop the executor, the nodes and rclpy, in that order: exit code 0)."""
+    rclpy.init(args=list(sys.argv if args is None else args),
+               signal_handler_options=SignalHandlerOptions.NO)
     nodes: list[Node] = []
     code = 0
     ex = None
-    try:
-        ex = make_executor(executor)
-        for f in factories:
-            nodes.append(f())
-            ex.add_node(nodes[-1])
-        errors: list[float] = []
-        while rclpy.ok():
-            try:
-                ex.spin_once(timeout_sec=SPIN_TIMEOUT)
-            except (KeyboardInterrupt, ExternalShutdownException):
-                raise
-            except Exception as exc:  # noqa: BLE001 - a callback failed: keep the node up
-                if _shutting_down():
-                    break  # the experimental EventsExecutor can raise while Ctrl-C stops it
-                now = time.monotonic()
-                errors = [t for t in errors if now - t < 1.0] + [now]
-                nodes[-1].get_logger().error(f"callback failed: {type(exc).__name__}: {exc}")
-                if len(errors) > 100:
-                    raise RuntimeError(f"callbacks keep failing: {exc}") from exc
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception as exc:  # noqa: BLE001 - one clear line, no traceback
-        name = nodes[-1].get_name() if nodes else "node"
-        print(f"[{name}] fatal: {type(exc).__name__}: {exc}", file=sys.stderr)
-        code = 1
-    finally:
-        close(ex, nodes)
+    with StopSignals() as stop:
+        try:
+            ex = make_executor(executor)
+            for f in factories:
+                nodes.append(f())
+                ex.add_node(nodes[-1])
+                if stop.requested:
+                    break
+            errors: list[float] = []
+            while rclpy.ok() and not stop.requested:
+                try:
+                    ex.spin_once(timeout_sec=SPIN_TIMEOUT)
+                except (KeyboardInterrupt, ExternalShutdownException):
+                    break
+                except Exception as exc:  # noqa: BLE001 - a callback failed: keep the node up
+                    if stop.requested:
+                        break
+                    now = time.monotonic()
+                    errors = [t for t in errors if now - t < 1.0] + [now]
+                    nodes[-1].get_logger().error(
+                        f"callback failed: {type(exc).__name__}: {exc}")
+                    if len(errors) > 100:
+                        raise RuntimeError(f"callbacks keep failing: {exc}") from exc
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        except Exception as exc:  # noqa: BLE001 - one clear line, no traceback
+            name = nodes[-1].get_name() if nodes else "node"
+            print(f"[{name}] fatal: {type(exc).__name__}: {exc}", file=sys.stderr)
+            code = 1
+        finally:
+            close(ex, nodes)
     return code
 
 

@@ -592,3 +592,23 @@ def test_a_non_finite_reference_is_refused_naming_what_is_not_finite(model):
                        ("acceleration", (Q0, z, np.full(7, np.nan)))):
         with pytest.raises(StateError, match=f"non-finite reference {name}"):
             loop.step(Q0, z, *args, 0.001)
+
+
+def test_a_task_laws_progress_measure_is_the_pose_error_and_a_falling_arm_trips(model):
+    """The no-progress rule under a task law measures ‖log(T(q)⁻¹ T_d)‖ of the configuration
+    given (not the last step's error); the shoulder limited to 10 N·m against gravity falls
+    away from its pose and trips it."""
+    limit = [300.0, 10.0] + [300.0] * 5
+    core = make_core(model, controller="task_inverse_dynamics", effort_limit=limit)
+    law = core.law
+    q1 = Q0 + np.array([0.2, -0.1, 0.1, 0.2, -0.1, 0.1, 0.3])
+    T_d = _target(model, q1)
+    assert law.distance(q1, T_d) < 1e-12
+    expected = np.linalg.norm(pin.log6(_target(model, Q0).actInv(T_d)).vector)
+    assert law.distance(Q0, T_d) == pytest.approx(expected, rel=1e-12) and expected > 0.1
+    plant = Plant(core, effort_limit=limit)
+    try:
+        plant.run(0.3)
+        assert core.tripped is not None and "got no closer" in core.tripped, core.tripped
+    finally:
+        plant.close()

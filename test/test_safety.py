@@ -272,6 +272,11 @@ def test_the_guard_window_rule_trips_on_saturation_without_progress():
         g.observe([0.0, 0.0], False, H)
     assert not g.close_window(0.5, 0.6)  # no closer, but not saturated: a hard move
     g.reset()
+    g.start()
+    for k in range(steps):
+        g.observe([0.0, 0.0], k % 2 == 0, H)
+    assert not g.close_window(0.5, 0.6)  # saturated in half the steps only: below 90 %
+    g.reset()
     assert not g.observe([9.9, -9.9], False, H) and g.reason is None  # below the limit
     g.observe([0.0, -10.5], False, H)
     assert "joint index 1 moves at -10.5 rad/s" in g.reason  # falling: a hard move, not a run-away

@@ -276,6 +276,9 @@ def test_the_guard_window_rule_trips_on_saturation_without_progress():
     for k in range(steps):
         g.observe([0.0, 0.0], k % 2 == 0, H)
     assert not g.close_window(0.5, 0.6)  # saturated in half the steps only: below 90 %
+    free = DivergenceGuard(np.array([0.0, 10.0]))  # a URDF velocity limit of 0: none
+    free.observe([50.0, 0.0], False, H)
+    assert free.reason is None
     g.reset()
     assert not g.observe([9.9, -9.9], False, H) and g.reason is None  # below the limit
     g.observe([0.0, -10.5], False, H)

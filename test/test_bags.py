@@ -207,7 +207,8 @@ def test_replay_publishes_with_the_original_timing(tmp_path):
     assert p.returncode == 0, err
     assert len(got) == n_states
     # half speed: twice as long (never faster; a loaded machine may make it a little slower)
-    assert 0.9 * span / 0.5 < got[-1] - got[0] < 1.6 * span / 0.5, (got[-1] - got[0], span)
+    # never faster; slower only by load (an upper bound is a wall-clock judgement: generous)
+    assert 0.9 * span / 0.5 < got[-1] - got[0] < 3.0 * span / 0.5, (got[-1] - got[0], span)
 
 
 

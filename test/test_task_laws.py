@@ -489,3 +489,20 @@ def test_a_non_finite_task_reference_is_refused_naming_it():
         loop.step(q, z, T_bad, z, z, 0.001)
     with pytest.raises(StateError, match="non-finite reference twist"):
         loop.step(q, z, law.pose(q), np.full(6, np.inf), z, 0.001)
+
+
+@pytest.mark.parametrize("orientation", ORIENTATIONS)
+def test_the_3d_and_6d_orientation_errors_agree(orientation):
+    """evaluate (3-D) and evaluate6's rotational half are one formula (the base-frame axis-angle
+    and quaternion errors have a 6-D fast path of their own)."""
+    orient = make_orientation_error(*orientation)
+    rng = np.random.default_rng(11)
+    for _ in range(5):
+        R, R_d = pin.exp3(rng.normal(size=3)), pin.exp3(rng.normal(size=3) * 0.5)
+        V, V_d, A_d = rng.normal(size=6), rng.normal(size=6), rng.normal(size=6)
+        kp, kv = rng.uniform(1, 5, 6), rng.uniform(1, 5, 6)
+        T, T_d = pin.SE3(R, rng.normal(size=3)), pin.SE3(R_d, rng.normal(size=3))
+        six = orient.evaluate6(T, V, T_d, V_d, A_d, kp, kv)
+        three = orient.evaluate(R, V[3:], R_d, V_d[3:], A_d[3:], kp[3:], kv[3:])
+        for a, b in zip(six, three, strict=True):
+            np.testing.assert_allclose(a[3:], b, atol=1e-12)

@@ -115,3 +115,26 @@ def test_a_new_trajectory_continues_from_the_current_reference_state():
     T, V, A = sample(ref, 0.5)
     np.testing.assert_allclose(T, T_mid)
     np.testing.assert_allclose(V, V_mid, atol=1e-12)
+
+
+def test_a_poses_only_path_turns_through_its_knots_at_the_mean_of_the_adjacent_rates():
+    """About z by 0, 0.3, 0.8, 1.0 rad at t = 0, 1, 2, 3 s: constant-rate slopes 0.3, 0.5, 0.2
+    rad/s, so the knot rates are 0.4 and 0.35 rad/s (their means) and 0 at the end, and the
+    angular velocity is continuous through each knot."""
+    from motion_control.core.task_trajectory import TaskPoint, TaskTrajectory
+
+    def pose(angle):
+        return pin.SE3(pin.AngleAxis(angle, np.array([0.0, 0.0, 1.0])).matrix(),
+                       np.array([0.5, 0.0, 0.4]))
+
+    points = [TaskPoint([0.5, 0.0, 0.4], pin.Quaternion(pose(a).rotation).coeffs().tolist(),
+                        (), (), t) for a, t in ((0.3, 1.0), (0.8, 2.0), (1.0, 3.0))]
+    traj = TaskTrajectory(points, 0.0, 0.0, (pose(0.0), np.zeros(6), np.zeros(6)))
+    eps = 1e-7
+    for t_knot, rate in ((1.0, 0.4), (2.0, 0.35)):
+        before, after = traj.sample(t_knot - eps)[1], traj.sample(t_knot + eps)[1]
+        np.testing.assert_allclose(before[3:], [0.0, 0.0, rate], atol=1e-6)
+        np.testing.assert_allclose(after[3:], [0.0, 0.0, rate], atol=1e-6)
+    np.testing.assert_allclose(traj.sample(3.0 - eps)[1][3:], 0.0, atol=1e-6)
+    for t, a in ((1.0, 0.3), (2.0, 0.8)):
+        assert traj.sample(t)[0].isApprox(pose(a), 1e-12)

@@ -133,3 +133,15 @@ def test_new_trajectory_continues_from_the_current_reference():
     after = ref.sample(0.5)
     np.testing.assert_allclose(after[0], mid[0])
     np.testing.assert_allclose(after[1], mid[1])
+
+
+def test_the_reference_ends_when_its_last_active_trajectory_does():
+    """Two trajectories on different joints, ending at 2 s and at 1 s: the reference moves
+    until 2 s (the later), and holds before any starts (−inf)."""
+    names = ["a", "b", "c"]
+    ref = Reference(names, np.zeros(3))
+    assert ref.end_time == -np.inf
+    ref.start(["a"], [Point([0.5], (), (), 2.0)], 0.0, 0.0)
+    ref.start(["b"], [Point([0.2], (), (), 1.0)], 0.0, 0.0)
+    assert ref.end_time == 2.0
+    np.testing.assert_allclose(ref.sample(2.5)[0], [0.5, 0.2, 0.0])

@@ -67,37 +67,41 @@ def test_every_law_switches_through_set_parameters_and_takes_effect(system):
         assert checked > 10, name
 
 
-@pytest.mark.parametrize(
-    ("change", "reason"),
-    [
-        ({"controller": "pdd"}, "unknown controller 'pdd'"),
-        ({"kp": [1.0, 2.0, 3.0]}, "kp has 3 values; give 1 or 7"),
-        ({"kv": [20.0, 20.0, -1.0, 20.0, 20.0, 20.0, 20.0]}, "kv[2] must be ≥ 0"),
-        # scalars out of the declared range: rclpy refuses them by the descriptor's range
-        ({"kp": float("nan")}, "Parameter kp out of range Min: 0.0"),
-        ({"kp": "stiff"}, "kp must be a number or a list"),
-        ({"ki": 20000.0, "controller": "pid_inverse_dynamics"}, "Routh-Hurwitz"),
-        ({"natural_frequency": -3.0}, "Parameter natural_frequency out of range Min: 0.0"),
-        ({"effort_limit": [-1.0] * 7}, "effort_limit[0] must be ≥ 0"),
-        ({"effort_limit": [0.0] + [10.0] * 6}, "effort_limit must be positive (0 alone"),
-        ({"state_timeout": -1.0}, "Parameter state_timeout out of range Min: 0.0"),
-        ({"monitor_every": 0}, "Parameter monitor_every out of range"),
-    ],
-)
-def test_bad_parameters_are_refused_with_the_reason_and_tracking_goes_on(system, change,
-                                                                         reason):
+BAD_PARAMETERS = [
+    ({"controller": "pdd"}, "unknown controller 'pdd'"),
+    ({"kp": [1.0, 2.0, 3.0]}, "kp has 3 values; give 1 or 7"),
+    ({"kv": [20.0, 20.0, -1.0, 20.0, 20.0, 20.0, 20.0]}, "kv[2] must be ≥ 0"),
+    # scalars out of the declared range: rclpy refuses them by the descriptor's range
+    ({"kp": float("nan")}, "Parameter kp out of range Min: 0.0"),
+    ({"kp": "stiff"}, "kp must be a number or a list"),
+    ({"natural_frequency": -3.0}, "Parameter natural_frequency out of range Min: 0.0"),
+    ({"effort_limit": [-1.0] * 7}, "effort_limit[0] must be ≥ 0"),
+    ({"effort_limit": [0.0] + [10.0] * 6}, "effort_limit must be positive (0 alone"),
+    ({"state_timeout": -1.0}, "Parameter state_timeout out of range Min: 0.0"),
+    ({"monitor_every": 0}, "Parameter monitor_every out of range"),
+    # last: SetParameters applies ki (valid under inverse_dynamics) before refusing the law
+    ({"ki": 20000.0, "controller": "pid_inverse_dynamics"}, "Routh-Hurwitz"),
+]
+
+
+def test_bad_parameters_are_refused_with_the_reason_and_tracking_goes_on(system):
+    """Each kind through the SetParameters service, one after another on one running pair
+    (test_controller_core checks each in-process): the reason comes back, the law in force
+    stays, the loop goes on holding."""
     system.wait_sim_time(0.2)
     system.probe.wait_for(lambda: "law" in system.latest_diag(), 5, "diagnostics")
     before = system.latest_diag()["law"]
-    results = system.set_params(**change)  # SetParameters applies each parameter on its own
-    refused = [r for r in results if not r.successful]
-    assert refused and reason in refused[-1].reason, results
-    t = system.sim_time()
-    n_diag = len(system.diagnostics)
-    system.probe.wait_for(lambda: len(system.diagnostics) > n_diag, 5, "new diagnostics")
-    assert system.latest_diag()["law"] == before
-    system.wait_sim_time(t + 0.2)  # the loop goes on
-    np.testing.assert_allclose(system.q(), Q0, atol=1e-3)
+    for change, reason in BAD_PARAMETERS:
+        results = system.set_params(**change)  # SetParameters applies each on its own
+        refused = [r for r in results if not r.successful]
+        assert refused and reason in refused[-1].reason, (change, results)
+        t = system.sim_time()
+        n_diag = len(system.diagnostics)
+        system.probe.wait_for(lambda n=n_diag: len(system.diagnostics) > n, 5,
+                              "new diagnostics")
+        assert system.latest_diag()["law"] == before, change
+        system.wait_sim_time(t + 0.2)  # the loop goes on
+        np.testing.assert_allclose(system.q(), Q0, atol=1e-3, err_msg=str(change))
 
 
 # --------------------------------------------------------------------------- parameter abuse

@@ -13,6 +13,26 @@ os.environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
 from motion_control.core.model import RobotModel  # noqa: E402
 from motion_control.core.robots import BUILTIN_ROBOTS
 
+
+class Log:
+    """A logger that keeps its lines (info, warning, error), for the in-process cores."""
+
+    def __init__(self) -> None:
+        self.lines: list[tuple[str, str]] = []
+
+    def info(self, m):
+        self.lines.append(("info", m))
+
+    def warning(self, m):
+        self.lines.append(("warning", m))
+
+    def error(self, m):
+        self.lines.append(("error", m))
+
+    def has(self, level: str, text: str) -> bool:
+        return any(lv == level and text in m for lv, m in self.lines)
+
+
 # A configuration of the iiwa away from singularities and joint limits, with real gravity load.
 IIWA_Q0 = np.array(BUILTIN_ROBOTS["iiwa"].home)
 

@@ -29,29 +29,14 @@ from motion_control.core.task_trajectory import TaskPoint
 from motion_control.core.trajectory import Point
 from sim_bridge.world import World, WorldConfig
 
+from conftest import Log
+
 IIWA = BUILTIN_ROBOTS["iiwa"]
 JOINTS = list(IIWA.joints)
 Q0 = np.array(IIWA.home)
 H = 1e-3
 
 
-class Log:
-    """A logger that keeps its lines (info, warning, error)."""
-
-    def __init__(self) -> None:
-        self.lines: list[tuple[str, str]] = []
-
-    def info(self, m):
-        self.lines.append(("info", m))
-
-    def warning(self, m):
-        self.lines.append(("warning", m))
-
-    def error(self, m):
-        self.lines.append(("error", m))
-
-    def has(self, level: str, text: str) -> bool:
-        return any(lv == level and text in m for lv, m in self.lines)
 
 
 class Clock:

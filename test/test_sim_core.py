@@ -9,18 +9,11 @@ import pytest
 from motion_control.core.robots import BUILTIN_ROBOTS
 from sim_bridge.core import ANSWER_LABEL, SAFE_LABEL, STARTUP_REOFFER, SimCore, load_world
 
+from conftest import Log
+
 Q0 = list(BUILTIN_ROBOTS["iiwa"].home)
 
 
-class Log:
-    def __init__(self) -> None:
-        self.lines: list[tuple[str, str]] = []
-
-    def info(self, m):
-        self.lines.append(("info", m))
-
-    def warning(self, m):
-        self.lines.append(("warning", m))
 
 
 class Node:

@@ -44,8 +44,7 @@ class OrientationRep:
     name: ClassVar[str] = ""
 
     def __repr__(self) -> str:
-        frame = getattr(self, "frame", "")
-        return f"{type(self).__name__}({frame!r})" if frame else f"{type(self).__name__}()"
+        return f"{type(self).__name__}()"
 
     def evaluate(self, R: np.ndarray, w: np.ndarray, R_d: np.ndarray, w_d: np.ndarray,
                  dw_d: np.ndarray, kp: np.ndarray, kv: np.ndarray) -> Result:
@@ -125,6 +124,9 @@ class AxisAngle(OrientationRep):
 
     def __init__(self, frame: str = "base") -> None:
         self.frame = frame
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.frame!r})"
 
     def vector(self, R: np.ndarray, R_d: np.ndarray) -> np.ndarray:
         """e_R in the EE frame."""

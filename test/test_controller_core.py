@@ -597,3 +597,17 @@ def test_a_task_laws_progress_measure_is_the_pose_error_and_a_falling_arm_trips(
         assert core.tripped is not None and "got no closer" in core.tripped, core.tripped
     finally:
         plant.close()
+
+
+@pytest.mark.parametrize("law", ["pd", "pid", "pd_feedforward", "pd_gravity", "pd_plus",
+                                 "inverse_dynamics", "approximate_inverse_dynamics",
+                                 "pid_inverse_dynamics"])
+def test_every_joint_law_runs_on_the_one_joint_pendulum(law):
+    """A model with fewer than six joints: the task settings (checked whatever the law) must
+    not need a 6-D task inertia (the PD family's derivation of task gains crashed on it)."""
+    pendulum = RobotModel.from_builtin("pendulum")
+    core = ControllerCore(pendulum, {"controller": law}, Log(), Clock())
+    assert core.on_state(["pendulum_joint"], [0.2], [0.0], 0.0) is not None
+    np.testing.assert_allclose(core.q_d, [0.2])
+    why = core.set_parameters({"controller": "task_inverse_dynamics"})
+    assert why is not None and "controls a 6-D pose; the model has only 1 joints" in why

@@ -89,3 +89,20 @@ def test_each_example_runs_and_reaches_its_goal(name):
     m = re.search(pattern, out.stdout)
     assert m, out.stdout
     assert float(m.group(1)) < bound, out.stdout
+
+
+LAW_MODULES = sorted(f"laws.{p.stem}" for p in (ROOT / "motion_control/core/laws").glob("*.py")
+                     if p.stem not in ("__init__", "base", "task_base"))
+
+
+@pytest.mark.parametrize("name", [*LAW_MODULES, "controller"])
+def test_each_laws_docstring_example_runs(name):
+    """The example in each law's docstring (and ControllerCore's) is a doctest: it must run
+    and print what it says."""
+    import doctest
+    import importlib
+
+    module = importlib.import_module(f"motion_control.core.{name}")
+    result = doctest.testmod(module, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
+    assert result.failed == 0
+    assert result.attempted > 0, f"{name} has no example"

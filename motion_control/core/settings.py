@@ -210,7 +210,7 @@ def task_config(model: RobotModel, v: Mapping[str, Any], name: str,
     omega = per_joint("task.natural_frequency", omega_v, TASK_DIM)
     zeta = per_joint("task.damping_ratio", zeta_v, TASK_DIM)
     use_omega = name in USES_NATURAL_FREQUENCY and np.all(omega > 0)
-    if use_omega:
+    if use_omega or model.n < TASK_DIM:  # fewer than 6 joints: no task law can run anyway
         dkp, dkv = omega**2, 2.0 * zeta * omega
     else:
         lam = task_inertia_diagonal(model, frame, orientation, q)

@@ -40,6 +40,17 @@ class SE3InverseDynamics(TaskLaw):
     is square (Jᵀ Λ J M⁻¹ = I); on a redundant arm the extra terms are the null-space posture
     and the null-space part of h (the elbow's own gravity). Near a singularity
     Λ = (J M⁻¹ Jᵀ + λ² I)⁻¹.
+
+    >>> import numpy as np
+    >>> from motion_control.core import settings
+    >>> from motion_control.core.model import RobotModel
+    >>> robot = RobotModel.load(robot="iiwa")
+    >>> law = settings.build(robot, {"controller": "se3_inverse_dynamics"}).law  # derived gains
+    >>> q, z, z6 = robot.lower * 0 + 0.3, robot.lower * 0, np.zeros(6)
+    >>> law.hold_posture(q)  # the null-space posture: where the arm is
+    >>> tau = law.torque(q, z, law.pose(q), z6, z6, dt=0.001)  # at rest on the target pose
+    >>> bool(abs(tau - robot.gravity(q)).max() < 1e-9)  # nothing but gravity
+    True
     """
 
     name = "se3_inverse_dynamics"

@@ -17,6 +17,17 @@ class TaskInverseDynamics(TaskLaw):
     same y, since J_a = diag(I, B) J_g. With J_g⁻¹ exact the closed loop is
     ë + K_v ė + K_p e = 0 in the chosen error coordinates. On a redundant arm
     y = q̈₀ + J⁺(a − J̇q̇ − J q̈₀): the task exactly, the posture in the null space.
+
+    >>> import numpy as np
+    >>> from motion_control.core import settings
+    >>> from motion_control.core.model import RobotModel
+    >>> robot = RobotModel.load(robot="iiwa")
+    >>> law = settings.build(robot, {"controller": "task_inverse_dynamics"}).law  # derived gains
+    >>> q, z, z6 = robot.lower * 0 + 0.3, robot.lower * 0, np.zeros(6)
+    >>> law.hold_posture(q)  # the null-space posture: where the arm is
+    >>> tau = law.torque(q, z, law.pose(q), z6, z6, dt=0.001)  # at rest on the target pose
+    >>> bool(abs(tau - robot.gravity(q)).max() < 1e-9)  # nothing but gravity
+    True
     """
 
     name = "task_inverse_dynamics"

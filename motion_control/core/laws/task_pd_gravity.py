@@ -17,6 +17,17 @@ class TaskPDGravity(TaskLaw):
     J_aᵀ f = J_gᵀ [f_p; Bᵀ f_R]. The reference twist is not used (the seed's law regulates to a
     constant pose). On a redundant arm τ += N M q̈₀, N = I − Jᵀ(J Jᵀ + λ²I)⁻¹ J, which does not
     disturb the task equilibrium (N τ lies in the null space of J).
+
+    >>> import numpy as np
+    >>> from motion_control.core import settings
+    >>> from motion_control.core.model import RobotModel
+    >>> robot = RobotModel.load(robot="iiwa")
+    >>> law = settings.build(robot, {"controller": "task_pd_gravity"}).law  # derived gains
+    >>> q, z, z6 = robot.lower * 0 + 0.3, robot.lower * 0, np.zeros(6)
+    >>> law.hold_posture(q)  # the null-space posture: where the arm is
+    >>> tau = law.torque(q, z, law.pose(q), z6, z6, dt=0.001)  # at rest on the target pose
+    >>> bool(abs(tau - robot.gravity(q)).max() < 1e-9)  # nothing but gravity
+    True
     """
 
     name = "task_pd_gravity"

@@ -172,6 +172,7 @@ class System:
         self.non_finite_commands = 0  # published by the nodes (the probe's own are labelled)
         self.references: list[JointState] = []
         self.diagnostics: list[dict[str, str]] = []
+        self.diagnostic_stamps: list[float] = []  # the controller's clock (sim time) at each
         self.state_sent_ns: list[int] = []  # the sim's publish (source) time of each state
         n.create_subscription(JointState, "/joint_states", self._on_state, 100)
         n.create_subscription(Float64MultiArray, "/effort_controller/commands", self._on_cmd, 100)
@@ -208,6 +209,7 @@ class System:
         for st in msg.status:
             if "motion_controller:" in st.name:
                 self.diagnostics.append({kv.key: kv.value for kv in st.values})
+                self.diagnostic_stamps.append(stamp_to_sec(msg.header.stamp))
 
     def start_sim(self, *args):
         p = Proc("sim", ["--ros-args", "--params-file", str(self.params), *args], self.domain,

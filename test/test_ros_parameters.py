@@ -49,17 +49,24 @@ def test_every_law_switches_through_set_parameters_and_takes_effect(system):
     for name in JOINT_LAWS:
         (res,) = system.set_params(controller=name)
         assert res.successful, res.reason
-        t_switch = system.sim_time()
-        system.wait_sim_time(t_switch + 0.1)
         system.probe.wait_for(lambda n=name: system.latest_diag().get("law") == n, 5,
                               f"diagnostics to report {name}")
         if name in ("pid", "pid_inverse_dynamics"):
             continue  # ∫e is internal: test_controller_core checks their torques exactly
-        states = {stamp(s): s for s in system.states[-300:]}
+        # after the switch for sure: the controller's own clock when it published diagnostics
+        # naming the new law (the probe's view of sim time can lag: its references were then a
+        # backlog from before the switch, 1 run in 9)
+        t_after = system.diagnostic_stamps[-1] + 0.01
+
+        def later(t=t_after):
+            return [r for r in system.references[-300:] if stamp(r) > t]
+
+        system.probe.wait_for(lambda: len(later()) > 20, 20, f"references under {name}")
+        states = {stamp(s): s for s in system.states[-2000:]}
         checked = 0
-        for ref in system.references[-50:]:
+        for ref in later():
             st = states.get(stamp(ref))
-            if st is None or stamp(ref) <= t_switch + 0.01:
+            if st is None:
                 continue
             tau = expected_torque(model, name, values, st, ref)
             np.testing.assert_allclose(ref.effort, tau, atol=1e-9, err_msg=name)

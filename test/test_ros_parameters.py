@@ -58,20 +58,24 @@ def test_every_law_switches_through_set_parameters_and_takes_effect(system):
         # backlog from before the switch, 1 run in 9)
         t_after = system.diagnostic_stamps[-1] + 0.01
 
-        def later(t=t_after):
-            return [r for r in system.references[-300:] if stamp(r) > t]
+        def pairs(t=t_after):
+            """(reference, the state it answers) after t; a reference can arrive before its
+            state (two writers), so only pairs both sides of which have arrived."""
+            states = {stamp(s): s for s in system.states[-3000:]}
+            return [(r, states[stamp(r)]) for r in system.references[-300:]
+                    if stamp(r) > t and stamp(r) in states]
 
-        system.probe.wait_for(lambda: len(later()) > 20, 20, f"references under {name}")
-        states = {stamp(s): s for s in system.states[-2000:]}
-        checked = 0
-        for ref in later():
-            st = states.get(stamp(ref))
-            if st is None:
-                continue
+        # a cheap wait, then pairs() once: as a wait_for predicate it ran once per message and
+        # the probe fell behind its 2 kHz topics
+        system.wait_sim_time(t_after + 0.3)
+        got = pairs()
+        if len(got) <= 20:
+            system.probe.spin_for(1.0)
+            got = pairs()
+        assert len(got) > 20, (name, len(got))
+        for ref, st in got:
             tau = expected_torque(model, name, values, st, ref)
             np.testing.assert_allclose(ref.effort, tau, atol=1e-9, err_msg=name)
-            checked += 1
-        assert checked > 10, name
 
 
 BAD_PARAMETERS = [

@@ -20,13 +20,12 @@ from typing import Any
 import numpy as np
 
 from motion_control.core import parameters
+from motion_control.core.controller import ANSWER_LABEL, SAFE_LABEL
 from motion_control.core.robots import BUILTIN_ROBOTS, builtin_urdf_path, resolve_urdf_path
 from motion_control.core.throttle import Throttle
 from sim_bridge.parameters import SIM
 from sim_bridge.world import CommandError, World, WorldConfig, loadable_urdf
 
-SAFE_LABEL = "safe_command"  # motion_controller's watchdog command (layout.dim[0].label)
-ANSWER_LABEL = "answers "  # motion_controller's answers name their state: "answers <stamp ns>"
 STARTUP_REOFFER = 0.5  # s: lockstep, until a first command, the state is offered this often
 
 

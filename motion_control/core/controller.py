@@ -47,6 +47,14 @@ METHOD1_POSTURE_RATE = 1.0  # 1/s: Method 1's null-space pull towards the postur
 MAX_DT = 0.1  # s; a longer gap between states does not feed the integrator
 TIMING_SAMPLES = 5000
 OK, WARN, ERROR = 0, 1, 2  # diagnostic levels, as diagnostic_msgs/DiagnosticStatus's
+#: the lockstep protocol's command labels (layout.dim[0].label), shared by the controller node
+#: and the sim: the watchdog's safe command, which a realtime sim or a driver applies like any
+#: command and a lockstep sim never steps on (it re-offers its state) ...
+SAFE_LABEL = "safe_command"
+#: ... and every answer's "answers <stamp ns>": a lockstep sim steps only on the answer to the
+#: state it waits on (a late duplicate is not taken for the next one); ros2_control's effort
+#: controllers ignore the layout
+ANSWER_LABEL = "answers "
 
 
 class LoopTiming:

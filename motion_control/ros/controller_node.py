@@ -18,7 +18,12 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
 from motion_control.core import parameters
-from motion_control.core.controller import WATCHDOG_PERIOD, ControllerCore
+from motion_control.core.controller import (
+    ANSWER_LABEL,
+    SAFE_LABEL,
+    WATCHDOG_PERIOD,
+    ControllerCore,
+)
 from motion_control.core.errors import MotionControlError
 from motion_control.core.model import RobotModel
 from motion_control.core.robots import BUILTIN_ROBOTS
@@ -32,13 +37,6 @@ from motion_control.ros.messages import (
 )
 from motion_control.ros.parameters import declare
 
-#: the label of the watchdog's safe command (layout.dim[0].label): a realtime sim or a driver
-#: applies it like any command; a lockstep sim never steps on it and re-offers its state
-SAFE_LABEL = "safe_command"
-#: every answer names the state it answers, "answers <stamp ns>": a lockstep sim steps only on
-#: the answer to the state it waits on (a late duplicate is not taken for the next one);
-#: ros2_control's effort controllers ignore the layout
-ANSWER_LABEL = "answers "
 TASK_AXES = ["x", "y", "z", "rx", "ry", "rz"]  # names of ~/task_error's six entries
 
 

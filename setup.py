@@ -32,6 +32,7 @@ setup(
             "record = motion_control.cli.record:main",
             "replay = motion_control.cli.replay:main",
             "report = motion_control.cli.report:main",
+            "param = motion_control.cli.param:main",
             "demo = motion_control.cli.demo:main",
         ],
     },

@@ -217,7 +217,9 @@ def test_replay_and_record_stop_cleanly_on_ctrl_c_mid_publish(tmp_path):
     FATAL (rclpy's own handler invalidated the context under the publish call)."""
     with Session(tmp_path) as session:
         rec = session.start("record", "-o", str(tmp_path / "bag"), "--quiet", "/joint_states")
-        rep = session.start("replay", str(GOLDEN[0]), "--loop", "--fast")
+        # timed (20x), not --fast: --fast's back-pressure stalled under load when both readers
+        # joined mid-stream (4 runs in 10 with two CPU burners; see README, replay)
+        rep = session.start("replay", str(GOLDEN[0]), "--loop", "--rate", "20")
         got: list[int] = []
         session.probe.node.create_subscription(JointState, "/joint_states",
                                                lambda m: got.append(1), 1000)

@@ -467,9 +467,17 @@ def test_a_target_under_a_joint_law_goes_through_ik_method1(model):
     q_goal = Q0 + np.array([0.2, 0.1, -0.1, 0.2, 0.1, -0.2, 0.1])
     T = _target(model, q_goal)
     assert core.on_target("", T) is None
-    q_d = core.reference.sample(0.0)[0]
+    end = core.reference.end_time
+    q_d = core.reference.sample(end + 0.1)[0]
     reached = _target(model, q_d)  # an IK solution of the target (to its 1e-6 tolerance)
     assert np.linalg.norm(pin.log6(reached.actInv(T)).vector) < 1e-5
+    # rest to rest from where the arm is, never faster than half a joint's velocity limit
+    # (a step to the solution tripped the guard's speed rule on a real target, issue 14)
+    np.testing.assert_allclose(core.reference.sample(0.0)[0], Q0, atol=1e-12)
+    speeds = np.array([core.reference.sample(t)[1] for t in np.linspace(0, end, 400)])
+    assert np.all(np.abs(speeds) <= 0.5 * model.velocity_limit + 1e-9)
+    assert np.abs(speeds).max(axis=0) @ (1 / model.velocity_limit) > 0.1  # it does move
+    np.testing.assert_allclose(core.reference.sample(end)[1], 0.0, atol=1e-9)
 
 
 def test_unreachable_and_wrongly_framed_targets_are_refused_with_the_reason(model):

@@ -42,7 +42,7 @@ def test_send_trajectory_from_a_yaml_file_moves_only_its_joints(system):
     np.testing.assert_allclose(q[[0, 2, 4, 6]], Q0[[0, 2, 4, 6]], atol=2e-3)  # others held
 
 
-def test_send_trajectory_refuses_bad_arguments_and_times_out_without_subscriber(tmp_path):
+def test_send_trajectory_refuses_bad_arguments_and_times_out_without_controller(tmp_path):
     import subprocess
 
     from ros_helpers import BIN, ros_env
@@ -54,11 +54,97 @@ def test_send_trajectory_refuses_bad_arguments_and_times_out_without_subscriber(
     r = subprocess.run([str(BIN / "send_trajectory"), "--file", str(bad)], env=env,
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "strictly increasing" in r.stderr
+    for args, why in ((["--target", "0.5,0,0.6,1,0,0"], "a pose is 7 numbers"),
+                      (["--target", "0.5,0,0.6,2,0,0,0"], "unit"),
+                      (["--pose", "0.5,0,0.6,1,0,0,0"], "as many --time as --pose"),
+                      (["--joints", "a", "--point", "1", "--time", "1", "--target",
+                        "0.5,0,0.6,1,0,0,0"], "exactly one of")):
+        r = subprocess.run([str(BIN / "send_trajectory"), *args], env=env, capture_output=True,
+                           text=True, timeout=60)
+        assert r.returncode == 2 and why in r.stderr and "Traceback" not in r.stderr, \
+            (args, r.stderr)
     r = subprocess.run([str(BIN / "send_trajectory"), "--joints", "a", "--point", "1.0",
                         "--time", "1.0", "--wait", "1.0"], env=env, capture_output=True,
                        text=True, timeout=60)
-    assert r.returncode == 1 and "no subscriber" in r.stderr
+    assert r.returncode == 3 and "no controller subscribes" in r.stderr
     assert "Traceback" not in r.stderr
+
+
+def test_send_trajectory_reports_what_the_controller_did_even_with_a_recorder_first(tmp_path):
+    """The recorder subscribes first (issue 14: it used to count as the receiver and sends were
+    lost). Each send now waits for the controller and prints its answer: accepted (exit 0,
+    and the arm goes there) or refused with the controller's reason (exit 1)."""
+    import subprocess
+
+    from ros_helpers import BIN, ros_env
+
+    with Session(tmp_path) as session:
+        rec = session.start("record", "-o", str(tmp_path / "bag"), "--quiet")
+        session.start("sim", "--ros-args", "--params-file", str(CONFIG / "iiwa.yaml"))
+        states: list[JointState] = []
+        session.probe.node.create_subscription(JointState, "/joint_states", states.append, 100)
+        session.probe.wait_for(lambda: len(states) > 10, 60, "the sim")
+        env = ros_env(session.domain)
+
+        def send(*args: str) -> subprocess.CompletedProcess:
+            return subprocess.run([str(BIN / "send_trajectory"), *args, "--wait", "30"],
+                                  env=env, capture_output=True, text=True, timeout=90)
+
+        session.start("controller", "--ros-args", "--params-file", str(CONFIG / "iiwa.yaml"))
+        for _ in range(40):  # right after start: refused, "no /joint_states received yet"
+            r = send("--joints", "lbr_iiwa_joint_4", "--point", "-1.2", "--time", "1.0")
+            if r.returncode != 1 or "no /joint_states" not in r.stderr:
+                break
+        assert r.returncode == 0 and "trajectory accepted: 1 points" in r.stdout, r.stderr
+        r = send("--joints", "iiwa_joint_4", "--point", "1.0", "--time", "1.0")
+        assert r.returncode == 1 and "unknown joint names ['iiwa_joint_4']" in r.stderr
+        r = send("--target", "3.5,0,0.6,1,0,0,0")
+        assert r.returncode == 1 and "outside the workspace" in r.stderr, r.stderr
+        # x points straight down at (0.5, 0, 0.6): reachable by the iiwa's flange
+        r = send("--target", "0.5,0.0,0.6,1,0,0,0")
+        assert r.returncode == 0 and "target pose accepted" in r.stdout, r.stderr
+        session.probe.spin_for(0.3)  # the states published while send_trajectory ran
+        t = stamp(states[-1])
+        session.probe.wait_for(lambda: stamp(states[-1]) > t + 3.0, 60, "3 s of sim time")
+        from motion_control.core.model import RobotModel
+
+        model = RobotModel.from_builtin("iiwa")
+        q = np.array(states[-1].position[:7])
+        p = model.frame_placement(q, model.default_task_frame).translation
+        np.testing.assert_allclose(p, [0.5, 0.0, 0.6], atol=2e-3)
+        assert rec.alive()
+
+
+def test_param_command_gets_sets_and_describes_as_ros2_param_does(system):
+    """``param``: the SetParameters refusal is printed as ros2 param set prints it, with the
+    node's reason word for word (the reason asked for directly through the service)."""
+    import subprocess
+
+    from ros_helpers import BIN, parameter_value, ros_env
+
+    env = ros_env(system.domain)
+
+    def param(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run([str(BIN / "param"), *args], env=env, capture_output=True,
+                              text=True, timeout=60)
+
+    r = param("get", "/motion_controller", "controller")
+    assert r.returncode == 0 and r.stdout.strip() == "String value is: inverse_dynamics", r
+    client = system.probe.node.create_client(SetParameters, "/motion_controller/set_parameters")
+    direct = system.probe.call(client, SetParameters.Request(parameters=[ParameterMsg(
+        name="natural_frequency", value=parameter_value(-3.0))])).results[0]
+    assert not direct.successful and direct.reason
+    r = param("set", "/motion_controller", "natural_frequency", "-3.0")
+    assert r.returncode == 1 and r.stderr.strip() == f"Setting parameter failed: {direct.reason}"
+    r = param("set", "/motion_controller", "controller", "pd_plus")
+    assert r.returncode == 0 and r.stdout.strip() == "Set parameter successful"
+    assert param("get", "/motion_controller", "controller").stdout.strip() == \
+        "String value is: pd_plus"
+    r = param("describe", "/motion_controller", "natural_frequency")
+    assert r.returncode == 0 and "Type: double" in r.stdout and "Min value: 0.0" in r.stdout
+    assert "controller" in param("list", "/motion_controller").stdout.split()
+    r = param("get", "/nobody", "controller", "--timeout", "1")
+    assert r.returncode == 1 and "Node not found" in r.stderr
 
 
 def test_panda_params_file_runs_the_reduced_model_with_held_fingers(tmp_path):

@@ -44,6 +44,8 @@ WATCHDOG_PERIOD = 0.02  # s between watchdog ticks (the node's steady timer)
 PERIOD_SAMPLES = 50  # state periods measured before the stability check uses them
 METHOD1_PERIOD = 0.005  # s between the joint samples of a Method 1 conversion (quintic between)
 METHOD1_POSTURE_RATE = 1.0  # 1/s: Method 1's null-space pull towards the posture (7-DoF)
+TARGET_SPEED_FRACTION = 0.5  # of the URDF velocity limit: a Method 1 target's peak joint speed
+TARGET_MIN_TIME = 1.0  # s: the shortest move to a target (Method 1)
 MAX_DT = 0.1  # s; a longer gap between states does not feed the integrator
 TIMING_SAMPLES = 5000
 OK, WARN, ERROR = 0, 1, 2  # diagnostic levels, as diagnostic_msgs/DiagnosticStatus's
@@ -166,6 +168,9 @@ class ControllerCore:
         self._last_valid_wall: float | None = None
         self._watchdog_tick: float | None = None
         self.timing = LoopTiming()
+        #: the last trajectory / target input's outcome in words ("trajectory accepted: ..."
+        #: or the reason it was refused): what the node's ~/trajectory_status answers with
+        self.outcome = ""
         self.stats = {"states": 0, "states_rejected": 0, "trajectories": 0,
                       "trajectories_rejected": 0, "targets": 0, "targets_rejected": 0,
                       "commands": 0, "safe_commands": 0, "guard_trips": 0, "pauses": 0,
@@ -443,7 +448,8 @@ class ControllerCore:
         self.stats["trajectories"] += 1
         if self.tripped is not None:
             self._clear_trip(f"a new {what}", hold=False)
-        self.log.info(f"{what} accepted: {details}")
+        self.outcome = f"{what} accepted: {details}"
+        self.log.info(self.outcome)
 
     @property
     def method1(self) -> bool:
@@ -458,9 +464,9 @@ class ControllerCore:
             if self.reference is None:
                 raise MotionControlError("no /joint_states received yet")
             check_frame_id(frame_id, self.model.base_frame)
-            if list(joint_names) != [self.task_frame]:
+            if list(joint_names) not in ([], [self.task_frame]):  # []: the task_frame
                 raise TrajectoryError(f"joint_names {list(joint_names)} must be exactly "
-                                      f"[{self.task_frame!r}], the task_frame")
+                                      f"[{self.task_frame!r}], the task_frame (or empty)")
             now = self.t_last
             start = now if stamp == 0.0 else stamp
             # Method 1's conversion solves the path itself (and refuses it with the time and
@@ -517,14 +523,20 @@ class ControllerCore:
             return self.reject_target(str(exc))
         if self.tripped is not None:
             self._clear_trip("a new target")
-        if self.method1:  # regulation in joint space to the IK solution (Method 1)
-            self.reference.hold_at(q_target)
+        how = f" ({self.loop.law.name})"
+        if self.method1:  # to the IK solution in joint space (Method 1), rest to rest
+            q_now = self.reference.sample(self.t_last)[0]
+            T_move = target_move_time(q_now, q_target, self.model.velocity_limit)
+            zero = np.zeros(self.model.n)
+            self.reference.start(self.model.joint_names,
+                                 [Point(q_target, zero, zero, T_move)], self.t_last, self.t_last)
+            how = (f" (Method 1: to q_d = {np.round(q_target[self.out], 4).tolist()} in "
+                   f"{T_move:.2f} s)")
         else:
             self.task_reference.hold_at(T)
         self.stats["targets"] += 1
-        self.log.info(f"target pose accepted: p = {np.round(T.translation, 4).tolist()}"
-                      + (f" (Method 1: q_d = {np.round(q_target[self.out], 4).tolist()})"
-                         if self.method1 else ""))
+        self.outcome = f"target pose accepted: p = {np.round(T.translation, 4).tolist()}{how}"
+        self.log.info(self.outcome)
         return None
 
     def check_reachable(self, targets: Sequence[pin.SE3], solve: bool = True) -> np.ndarray:
@@ -557,13 +569,15 @@ class ControllerCore:
     def reject_trajectory(self, why: str) -> str:
         """Count and log (throttled) a refused trajectory; returns ``why``."""
         self.stats["trajectories_rejected"] += 1
-        self._bad_input.warn(f"trajectory rejected, current motion continues: {why}")
+        self.outcome = f"trajectory rejected, current motion continues: {why}"
+        self._bad_input.warn(self.outcome)
         return why
 
     def reject_target(self, why: str) -> str:
         """Count and log (throttled) a refused target; returns ``why``."""
         self.stats["targets_rejected"] += 1
-        self._bad_input.warn(f"target pose rejected, current motion continues: {why}")
+        self.outcome = f"target pose rejected, current motion continues: {why}"
+        self._bad_input.warn(self.outcome)
         return why
 
     # ------------------------------------------------------------------ watchdog, diagnostics
@@ -613,6 +627,8 @@ class ControllerCore:
               "plant": "lockstep" if self.lockstep else "unknown",
               "watchdog": "stale" if self.stale else "ok",
               "saturations": str(self.loop.saturations),
+              "effort_limit": ",".join(f"{x:g}" for x in self.loop.upper[self.out]),
+              "joints": ",".join(self.joint_names),
               **self.timing.summary(), **{k: str(v) for k, v in self.stats.items()}}
         law = self.loop.law
         if law.space == "task" and not waiting and not self.tripped:
@@ -625,6 +641,15 @@ class ControllerCore:
                 message = (f"near a singularity: manipulability {law.manipulability:.3g} < "
                            f"{law.task.manipulability_threshold:g}, damped least squares")
         return level, message, kv
+
+
+def target_move_time(q0: np.ndarray, q1: np.ndarray, velocity_limit: np.ndarray) -> float:
+    """Duration T (s) of the rest-to-rest quintic from q0 to q1 (n,) whose peak speed
+    15/8 |Δq_i| / T is TARGET_SPEED_FRACTION of each joint's velocity limit (at least
+    TARGET_MIN_TIME; joints without a limit do not bound it)."""
+    vmax = np.where(np.asarray(velocity_limit) > 0, velocity_limit, np.inf)
+    return float(max(TARGET_MIN_TIME, np.max(
+        1.875 * np.abs(np.asarray(q1) - q0) / (TARGET_SPEED_FRACTION * vmax))))
 
 
 def _check_stamp(t: float) -> None:

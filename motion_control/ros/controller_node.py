@@ -13,6 +13,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
@@ -28,6 +29,7 @@ from motion_control.core.errors import MotionControlError
 from motion_control.core.model import RobotModel
 from motion_control.core.robots import BUILTIN_ROBOTS
 from motion_control.ros.messages import (
+    digest,
     pose_to_se3,
     se3_to_pose,
     stamp_to_ns,
@@ -38,6 +40,9 @@ from motion_control.ros.messages import (
 from motion_control.ros.parameters import declare
 
 TASK_AXES = ["x", "y", "z", "rx", "ry", "rz"]  # names of ~/task_error's six entries
+#: ~/trajectory_status: one answer per trajectory or target received, kept for late joiners
+STATUS_QOS = QoSProfile(depth=20, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def load_model(values: dict) -> RobotModel:
@@ -70,6 +75,8 @@ class ControllerNode(Node):
         self._task_ref_pub = self.create_publisher(PoseStamped, "~/task_reference", 10)
         self._task_err_pub = self.create_publisher(JointState, "~/task_error", 10)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._status_pub = self.create_publisher(DiagnosticStatus, "~/trajectory_status",
+                                                 STATUS_QOS)
         self.create_subscription(JointState, "joint_states", self._on_state, 10)
         self.create_subscription(JointTrajectory, "~/joint_trajectory", self._on_trajectory, 10)
         self.create_subscription(MultiDOFJointTrajectory, "~/task_trajectory",
@@ -118,6 +125,7 @@ class ControllerNode(Node):
         if core.law.space == "task":
             r, e = self._task_ref_msg, self._task_err_msg
             r.header.stamp = e.header.stamp = stamp
+            e.header.frame_id = core.law.name
             se3_to_pose(core.q_d, r.pose)
             e.position, e.velocity = core.law.error.tolist(), core.law.error_rate.tolist()
             self._task_ref_pub.publish(r)
@@ -125,32 +133,47 @@ class ControllerNode(Node):
             return
         o, r, e = core.out, self._ref_msg, self._err_msg
         r.header.stamp = e.header.stamp = stamp
+        r.header.frame_id = e.header.frame_id = core.law.name  # the law that computed them
         r.position, r.velocity = core.q_d[o].tolist(), core.v_d[o].tolist()
         r.effort = core.tau[o].tolist()
         e.position, e.velocity = (core.q_d - core.q)[o].tolist(), (core.v_d - core.v)[o].tolist()
         self._ref_pub.publish(r)
         self._err_pub.publish(e)
 
+    def _answer_input(self, msg, topic: str, reason: str | None) -> None:
+        """~/trajectory_status: what became of one input message (level OK: it runs; ERROR:
+        refused, ``message`` says why), naming it by its digest."""
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.OK if reason is None else DiagnosticStatus.ERROR,
+            name=self.resolve_topic_name(topic), hardware_id=self.model.name,
+            message=self.core.outcome,
+            values=[KeyValue(key="digest", value=digest(msg)),
+                    KeyValue(key="law", value=self.core.law.name)])
+        self._status_pub.publish(status)
+
     def _on_trajectory(self, msg: JointTrajectory) -> None:
-        self.core.on_trajectory(msg.joint_names, trajectory_points(msg),
-                                stamp_to_sec(msg.header.stamp))
+        reason = self.core.on_trajectory(msg.joint_names, trajectory_points(msg),
+                                         stamp_to_sec(msg.header.stamp))
+        self._answer_input(msg, "~/joint_trajectory", reason)
 
     def _on_task_trajectory(self, msg: MultiDOFJointTrajectory) -> None:
         try:
             points = task_points(msg)
         except MotionControlError as exc:
-            self.core.reject_trajectory(str(exc))
-            return
-        self.core.on_task_trajectory(msg.header.frame_id, msg.joint_names, points,
-                                     stamp_to_sec(msg.header.stamp))
+            reason = self.core.reject_trajectory(str(exc))
+        else:
+            reason = self.core.on_task_trajectory(msg.header.frame_id, msg.joint_names, points,
+                                                  stamp_to_sec(msg.header.stamp))
+        self._answer_input(msg, "~/task_trajectory", reason)
 
     def _on_target_pose(self, msg: PoseStamped) -> None:
         try:
             T = pose_to_se3(msg.pose, "target pose")
         except MotionControlError as exc:
-            self.core.reject_target(str(exc))
-            return
-        self.core.on_target(msg.header.frame_id, T)
+            reason = self.core.reject_target(str(exc))
+        else:
+            reason = self.core.on_target(msg.header.frame_id, T)
+        self._answer_input(msg, "~/target_pose", reason)
 
     def _watchdog(self) -> None:
         command = self.core.watchdog()

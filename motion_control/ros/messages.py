@@ -23,6 +23,27 @@ def stamp_to_ns(stamp: Time) -> int:
     return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
+def _canonical(value):
+    """A message as nested tuples of its fields' values (sequences as tuples, numpy scalars as
+    Python numbers), the same for the sender's message and the receiver's copy."""
+    if hasattr(value, "get_fields_and_field_types"):
+        return tuple((f, _canonical(getattr(value, f))) for f in value.get_fields_and_field_types())
+    if isinstance(value, (list, tuple)) or hasattr(value, "tolist"):
+        items = value.tolist() if hasattr(value, "tolist") else value
+        return tuple(_canonical(x) for x in items) if isinstance(items, list) else items
+    return value
+
+
+def digest(msg) -> str:
+    """16 hex digits of the SHA-256 of the message's field values: how ~/trajectory_status
+    names the message it answers (sender and controller compute it from the same values; no
+    clock, executor or log format involved). Not of the CDR bytes: their padding is not
+    zeroed, so one message serializes to different bytes."""
+    import hashlib
+
+    return hashlib.sha256(repr(_canonical(msg)).encode()).hexdigest()[:16]
+
+
 def sec_to_stamp(t: float) -> Time:
     """Seconds as a builtin_interfaces/Time."""
     sec = int(np.floor(t))

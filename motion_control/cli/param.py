@@ -27,22 +27,22 @@ GET_LABELS = {1: ("Boolean value is:", "bool_value"), 2: ("Integer value is:", "
               9: ("String values are:", "string_array_value")}
 
 
-class Failed(Exception):
+class ParamError(Exception):
     """What to print on stderr before exiting 1."""
 
 
 def call(node, srv_type, service: str, request, timeout: float):
-    """The response of one service call, bounded by ``timeout`` (Failed otherwise)."""
+    """The response of one service call, bounded by ``timeout`` (ParamError otherwise)."""
     import rclpy
 
     client = node.create_client(srv_type, service)
     try:
         if not client.wait_for_service(timeout_sec=timeout):
-            raise Failed(f"Node not found (no service {service} after {timeout:g} s)")
+            raise ParamError(f"Node not found (no service {service} after {timeout:g} s)")
         future = client.call_async(request)
         rclpy.spin_until_future_complete(node, future, timeout_sec=timeout)
         if not future.done():
-            raise Failed(f"no answer from {service} within {timeout:g} s")
+            raise ParamError(f"no answer from {service} within {timeout:g} s")
         return future.result()
     finally:
         node.destroy_client(client)
@@ -63,7 +63,7 @@ def get(node, target: str, name: str, timeout: float) -> str:
     res = call(node, GetParameters, f"{target}/get_parameters",
                GetParameters.Request(names=[name]), timeout)
     if not res.values or res.values[0].type == 0:
-        raise Failed("Parameter not set")
+        raise ParamError("Parameter not set")
     label, v = value_text(res.values[0])
     return f"{label} {v}"
 
@@ -78,7 +78,7 @@ def set_(node, target: str, name: str, text: str, timeout: float) -> str:
                SetParameters.Request(parameters=[p]), timeout)
     r = res.results[0]
     if not r.successful:
-        raise Failed("Setting parameter failed" + (f": {r.reason}" if r.reason else ""))
+        raise ParamError("Setting parameter failed" + (f": {r.reason}" if r.reason else ""))
     return "Set parameter successful" + (f": {r.reason}" if r.reason else "")
 
 
@@ -88,7 +88,7 @@ def describe(node, target: str, name: str, timeout: float) -> str:
     res = call(node, DescribeParameters, f"{target}/describe_parameters",
                DescribeParameters.Request(names=[name]), timeout)
     if not res.descriptors or res.descriptors[0].type == 0:
-        raise Failed(f"Parameter not declared: {name}")
+        raise ParamError(f"Parameter not declared: {name}")
     d = res.descriptors[0]
     lines = [f"Parameter name: {d.name}", f"  Type: {TYPE_NAMES.get(d.type, d.type)}"]
     if d.description:
@@ -150,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
             out = list_(node, target, args.timeout)
         print(out)
         return 0
-    except Failed as exc:
+    except ParamError as exc:
         print(exc, file=sys.stderr)
         return 1
     except KeyboardInterrupt:

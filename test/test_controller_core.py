@@ -480,6 +480,25 @@ def test_a_target_under_a_joint_law_goes_through_ik_method1(model):
     np.testing.assert_allclose(core.reference.sample(end)[1], 0.0, atol=1e-9)
 
 
+def test_a_target_under_a_task_law_is_a_rest_to_rest_move_not_a_step(model):
+    """issue 14: a task law's target was a step; a π flip of the wrist then ran the last joint
+    beyond its velocity limit and the guard held the arm."""
+    core = make_core(model, controller="task_inverse_dynamics")
+    state(core, Q0, np.zeros(7), 0.0)
+    q_goal = Q0 + np.array([0.2, 0.1, -0.1, 0.2, 0.1, -0.2, 2.5])
+    T = _target(model, q_goal)
+    assert core.on_target("", T) is None
+    ref = core.task_reference
+    start, V0, _ = ref.sample(0.0)
+    assert np.linalg.norm(pin.log6(start.actInv(_target(model, Q0))).vector) < 1e-9
+    assert np.linalg.norm(V0) < 1e-12
+    end = ref.end_time
+    assert end >= 1.875 * 2.5 / (0.5 * model.velocity_limit[6]) - 1e-9  # joint 7's 2.5 rad
+    T_end, V_end, _ = ref.sample(end)
+    assert np.linalg.norm(pin.log6(T_end.actInv(T)).vector) < 1e-9
+    assert np.linalg.norm(V_end) < 1e-9
+
+
 def test_unreachable_and_wrongly_framed_targets_are_refused_with_the_reason(model):
     core = make_core(model, controller="task_inverse_dynamics")
     state(core, Q0, np.zeros(7), 0.0)

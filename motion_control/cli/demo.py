@@ -2,8 +2,9 @@
 
 The iiwa follows a smooth motion while the demo sets the ``controller`` parameter through the
 SetParameters service (what ``ros2 param set`` calls) every few seconds of sim time, then
-prints a table per law: RMS and max tracking error, saturated commands, loop rate. Exits 0 only
-if every law tracked sanely. ``--offline`` runs the laws in pybullet without ROS instead.
+prints the table ``report`` makes of the bag it recorded (RMS and max tracking error norm,
+saturated commands, rate per law). Exits 0 only if every law ran and tracked sanely.
+``--offline`` runs the laws in pybullet without ROS instead.
 """
 
 from __future__ import annotations
@@ -19,7 +20,6 @@ from pathlib import Path
 
 import numpy as np
 
-from motion_control.core.metrics import Segment, segment, table
 from motion_control.core.robots import BUILTIN_ROBOTS, config_dir
 from motion_control.ros.messages import stamp_to_sec
 
@@ -53,15 +53,13 @@ def motion_points(duration: float, step: float = 0.25):
 class Demo:
     """The demo's own node: sends, switches, listens to ~/error and ~/reference."""
 
-    def __init__(self, node, effort_limit: np.ndarray) -> None:
+    def __init__(self, node) -> None:
         from rcl_interfaces.srv import SetParameters
         from sensor_msgs.msg import JointState
         from trajectory_msgs.msg import JointTrajectory
 
         self.node = node
-        self.limit = effort_limit
         self.errors: list[tuple[float, float, np.ndarray]] = []  # (sim t, wall t, e)
-        self.saturated: list[float] = []
         self.non_finite = 0
         node.create_subscription(JointState, "/motion_controller/error", self._on_error, 100)
         node.create_subscription(JointState, "/motion_controller/reference", self._on_ref, 100)
@@ -77,8 +75,6 @@ class Demo:
         tau = np.array(msg.effort)
         if not np.isfinite(tau).all():
             self.non_finite += 1
-        elif np.any(np.abs(tau) >= self.limit - 1e-9):
-            self.saturated.append(stamp_to_sec(msg.header.stamp))
 
     def sim_time(self) -> float:
         return self.errors[-1][0] if self.errors else -1.0
@@ -123,7 +119,6 @@ def stop(procs: list[subprocess.Popen]) -> None:
 def run_ros(args) -> int:
     import rclpy
 
-    from motion_control.core.model import RobotModel
     from motion_control.ros.run import close, make_executor
 
     out = Path(args.out)
@@ -148,21 +143,17 @@ def run_ros(args) -> int:
     bag_dir = out / "bag"
     if bag_dir.exists():
         shutil.rmtree(bag_dir)
-    limit_csv = ",".join(f"{x:g}" for x in RobotModel.from_builtin("iiwa").effort_limit)
     fh = open(out / "record.log", "w")  # noqa: SIM115 - the child owns it
     procs.append(subprocess.Popen(
-        [sys.executable, "-m", "motion_control.cli.record", "-o", str(bag_dir), "--quiet",
-         "--custom-data", f"controller={LAWS[0]}", "--custom-data", f"effort_limit={limit_csv}",
-         "--custom-data", "robot=iiwa"],
+        # no --custom-data: the report finds the laws and limits in what the controller sent
+        [sys.executable, "-m", "motion_control.cli.record", "-o", str(bag_dir), "--quiet"],
         stdout=fh, stderr=subprocess.STDOUT, start_new_session=True,
         env={**os.environ, "PYTHONUNBUFFERED": "1"}))
     rclpy.init(args=["demo"])
     node = rclpy.create_node("demo")
     executor = make_executor("events")
     executor.add_node(node)
-    limit = RobotModel.from_builtin("iiwa").effort_limit
-    demo = Demo(node, limit)
-    segments: list[Segment] = []
+    demo = Demo(node)
     try:
         spin_until(executor, lambda: demo.sim_time() > 0.2, 60, "the control loop to run")
         duration = args.seconds_per_law * len(LAWS)
@@ -190,15 +181,7 @@ def run_ros(args) -> int:
             end_t = start_t + args.seconds_per_law
             spin_until(executor, lambda e=end_t: demo.sim_time() >= e, 120,
                        f"sim time {end_t:.2f} s")
-            rows = [(t, w, e) for t, w, e in demo.errors if start_t < t <= end_t]
-            t_arr = np.array([r[0] for r in rows])
-            e_arr = np.array([r[2] for r in rows])
-            wall = rows[-1][1] - rows[0][1] if len(rows) > 1 else float("nan")
-            sat = sum(1 for t in demo.saturated if start_t < t <= end_t)
-            segments.append(segment(law, t_arr, e_arr, sat, wall))
-            s = segments[-1]
-            print(f"  [{k + 1}/{len(LAWS)}] {law:30s} max |e| {s.max_error:.2e} rad, "
-                  f"RMS {s.rms_error:.2e}, {s.loop_rate:,.0f} Hz", flush=True)
+            print(f"  [{k + 1}/{len(LAWS)}] {law} from sim t = {start_t:.3f} s", flush=True)
             demo.errors = demo.errors[-10:]
     except (TimeoutError, RuntimeError) as exc:
         print(f"demo: {exc}", file=sys.stderr)
@@ -208,23 +191,34 @@ def run_ros(args) -> int:
     finally:
         close(executor, [node])
         stop(procs)
-    report = table(segments)
-    (out / "demo_table.md").write_text(report + "\n")
-    print(report)
+    # the table is the report's, of the bag just recorded: one computation for both
     from motion_control.bag.reader import BagError
     from motion_control.cli.report import make_report
 
     try:
-        rep_dir, _ = make_report(bag_dir, out / "report")
-        print(f"demo: bag {bag_dir}/, report {rep_dir}/report.md (+ joints.png, error.png, "
-              f"torque.png)")
+        rep_dir, text = make_report(bag_dir, out / "report")
+        segments = analyse_bag(bag_dir)
     except BagError as exc:
         print(f"demo: no report: {exc}", file=sys.stderr)
         return 1
-    sane = demo.non_finite == 0 and all(s.max_error < SANE_MAX_ERROR for s in segments)
+    (out / "demo_table.md").write_text(text + "\n")
+    print(text)
+    print(f"demo: bag {bag_dir}/, report {rep_dir}/report.md (+ joints.png, error.png, "
+          f"torque.png)")
+    ran = {s.law for s in segments}
+    sane = (demo.non_finite == 0 and set(LAWS) <= ran
+            and all(s.max_error < SANE_MAX_ERROR for s in segments))
     print(f"demo: {'tracking sane' if sane else 'TRACKING NOT SANE'}; table in "
           f"{out / 'demo_table.md'}")
     return 0 if sane else 1
+
+
+def analyse_bag(bag_dir: Path):
+    """The report's segments of a bag."""
+    from motion_control.bag.reader import read_bag
+    from motion_control.cli.report import analyse
+
+    return analyse(read_bag(bag_dir)).segments
 
 
 def main(argv: list[str] | None = None) -> int:

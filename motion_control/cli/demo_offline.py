@@ -11,7 +11,7 @@ import numpy as np
 from motion_control.core.gains import make_gains
 from motion_control.core.laws import JOINT_LAWS, make_law
 from motion_control.core.loop import ControlLoop
-from motion_control.core.metrics import segment, table
+from motion_control.core.metrics import joint_segment, table
 from motion_control.core.model import Mismatch, RobotModel
 from motion_control.core.robots import BUILTIN_ROBOTS, builtin_urdf_path
 from sim_bridge.closed_loop import run, sinusoid
@@ -41,8 +41,8 @@ def main(argv: list[str] | None = None) -> int:
             t0 = time.perf_counter()
             r = run(w, loop, ref, args.duration)
             wall = time.perf_counter() - t0
-        rows.append(segment(name, r.t, r.e, loop.saturations, wall))
-        print(f"  {name:30s} max |e| {rows[-1].max_error:.3e} rad", file=sys.stderr)
+        rows.append(joint_segment(name, r.t, r.e, loop.saturations, len(r.t), wall))
+        print(f"  {name:30s} max ‖e‖ {rows[-1].max_error:.3e} rad", file=sys.stderr)
     print(table(rows))
     sane = all(s.max_error < 0.5 for s in rows)
     return 0 if sane else 1

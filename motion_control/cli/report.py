@@ -2,10 +2,12 @@
 
   report out/demo/bag [-o out/demo/report]
 
-Reads /joint_states, /motion_controller/reference and /error, /effort_controller/commands and
-/parameter_events (where the law was switched). Plots: q and q_d per joint, ‖e‖, τ against
-its limits, with the switches marked. Table per law segment: RMS and max error, saturated
-commands, and the loop rate (commands per second of recording time, period p50/p99).
+Reads /joint_states, the controller's ~/reference, ~/error and ~/task_error (each names the law
+that computed it; older bags: /parameter_events by the events' own stamps),
+/effort_controller/commands and /diagnostics (effort limits). Segments and switches are in sim
+time, from the messages' stamps. Plots: q and q_d per joint, the error norms, τ per joint
+against its own limit, switches marked with the law's name. Table per law segment: RMS and
+max error norm, saturated commands, commands and their rate.
 """
 
 from __future__ import annotations
@@ -18,7 +20,9 @@ from pathlib import Path
 import numpy as np
 
 from motion_control.bag.reader import Bag, BagError, read_bag
-from motion_control.ros.messages import stamp_to_sec
+from motion_control.ros.messages import stamp_to_ns, stamp_to_sec
+
+SIM_CLOCK_BOUND = 10**17  # ns (3 years): a stamp below it is sim time, above it wall time
 
 
 @dataclass
@@ -40,131 +44,208 @@ def _deserialize(bag: Bag, topic: str):
     return [(m, deserialize_message(m.data, cls)) for m in bag.on(topic)]
 
 
-def _series(msgs, field: str) -> Series:
-    if not msgs:
-        return Series(np.empty(0), np.empty((0, 0)))
-    return Series(np.array([_stamp(d) for _, d in msgs]),
-                  np.array([list(getattr(d, field)) for _, d in msgs]))
-
-
-def _derived_error(refs, states) -> Series:
-    """e = q_d − q from ~/reference and /joint_states of the same stamp (no ~/error)."""
-    names = list(refs[0][1].name)
-    by_stamp = {}
-    for _, s in states:
-        idx = [list(s.name).index(j) for j in names] if set(names) <= set(s.name) else None
-        if idx is not None:
-            by_stamp[_stamp(s)] = np.array(s.position)[idx]
-    t, e = [], []
-    for _, r in refs:
-        q = by_stamp.get(_stamp(r))
-        if q is not None:
-            t.append(_stamp(r))
-            e.append(np.array(r.position) - q)
-    return Series(np.array(t), np.array(e) if e else np.empty((0, len(names))))
-
-
 def law_switches(bag: Bag, node: str = "motion_controller") -> list[tuple[int, str]]:
-    """(publish time ns, new law) for each change of the controller parameter."""
+    """(the event's own stamp ns, law) for each setting of the controller parameter, the
+    declaration included: for bags whose monitor messages do not name their law. The stamp
+    is the controller's clock when it changed the law (the recorder may receive the event
+    seconds later, which once misplaced switches)."""
     if "/parameter_events" not in bag.topics:
         return []
     out = []
-    for raw, ev in _deserialize(bag, "/parameter_events"):
+    for _, ev in _deserialize(bag, "/parameter_events"):
         if not ev.node.endswith(node):
             continue
         for p in list(ev.changed_parameters) + list(ev.new_parameters):
             if p.name == "controller" and p.value.string_value:
-                out.append((raw.publish_time, p.value.string_value))
-    return out
+                out.append((stamp_to_ns(ev.stamp), p.value.string_value))
+    return sorted(out)
 
 
-def analyse(bag: Bag, effort_limit: np.ndarray | None = None):
-    """Segments per law with their statistics, and the series the plots use."""
-    from motion_control.core.metrics import Segment
+def _diagnostic_values(bag: Bag) -> list[dict[str, str]]:
+    """The key/values of each controller status in /diagnostics, in order."""
+    if "/diagnostics" not in bag.topics:
+        return []
+    return [{kv.key: kv.value for kv in st.values}
+            for _, d in _deserialize(bag, "/diagnostics") for st in d.status
+            if "control loop" in st.name]
 
-    refs = _deserialize(bag, "/motion_controller/reference") \
-        if "/motion_controller/reference" in bag.topics else []
-    errs = _deserialize(bag, "/motion_controller/error") \
-        if "/motion_controller/error" in bag.topics else []
-    states = _deserialize(bag, "/joint_states") if "/joint_states" in bag.topics else []
-    if not refs:
-        raise BagError(f"{bag.path} has no /motion_controller/reference messages: nothing to "
-                       f"report (topics: {sorted(bag.topics)})")
+
+def effort_limits(bag: Bag, names: list[str]) -> tuple[np.ndarray | None, str]:
+    """(limits (n,) in ``names`` order, where they came from): the controller's diagnostics,
+    else the bag's custom_data, else the built-in robot with these joints; (None, why)."""
+    for kv in _diagnostic_values(bag):
+        if "effort_limit" in kv and kv.get("joints", "").split(",") == names:
+            return np.array([float(x) for x in kv["effort_limit"].split(",")]), "diagnostics"
+    if "effort_limit" in bag.custom_data:
+        return (np.array([float(x) for x in bag.custom_data["effort_limit"].split(",")]),
+                "the bag's custom_data")
+    from motion_control.core.model import RobotModel
+    from motion_control.core.robots import BUILTIN_ROBOTS
+
+    for name, robot in BUILTIN_ROBOTS.items():
+        if set(names) <= set(robot.joints):
+            model = RobotModel.from_builtin(name, names)
+            limit = dict(zip(model.joint_names, model.effort_limit, strict=True))
+            return np.array([limit[j] for j in names]), f"the {name} URDF"
+    return None, "unknown (no diagnostics, custom_data or known robot)"
+
+
+@dataclass
+class Analysis:
+    """What ``report`` computes from a bag: the segments and the series its plots draw."""
+
+    segments: list
+    marks: list[tuple[float, str]]  # (sim time, law) at each switch
+    names: list[str]  # joint names (command order)
+    q: Series  # /joint_states positions in ``names`` order
+    ref: Series  # ~/reference q_d
+    err: Series  # joint error e (K, n)
+    task_err: Series  # task error (K, 6)
+    tau: Series  # commands (K, n)
+    limit: np.ndarray | None
+    limit_source: str
+
+    def __repr__(self) -> str:
+        return f"Analysis({len(self.segments)} segments, limits from {self.limit_source})"
+
+
+def _columns(msgs, names: list[str], field: str = "position") -> Series:
+    """Stamps and one field of JointState messages, reordered to ``names``."""
+    t, x = [], []
+    for _, m in msgs:
+        if set(names) <= set(m.name):
+            idx = [list(m.name).index(j) for j in names]
+            t.append(_stamp(m))
+            x.append(np.asarray(getattr(m, field))[idx])
+    return Series(np.array(t), np.array(x) if x else np.empty((0, len(names))))
+
+
+def _commands(bag: Bag, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(sim time (K,), τ (K, n), publish time ns (K,)) of the controller's answers (the
+    watchdog's safe commands excluded), from the label naming the state each answers."""
+    from motion_control.core.controller import ANSWER_LABEL
+
+    topic = "/effort_controller/commands"
+    t, tau, wall = [], [], []
+    if topic in bag.topics:
+        for raw, m in _deserialize(bag, topic):
+            label = m.layout.dim[0].label if m.layout.dim else ""
+            if label.startswith(ANSWER_LABEL) and len(m.data) == n:
+                t.append(int(label[len(ANSWER_LABEL):]) * 1e-9)
+                tau.append(list(m.data))
+                wall.append(raw.publish_time)
+    return np.array(t), np.array(tau).reshape(-1, n), np.array(wall, dtype=np.int64)
+
+
+def analyse(bag: Bag) -> Analysis:
+    """The segments per law (from the messages' own stamps, sim time) with their statistics,
+    and the series the plots use."""
+    from motion_control.core.metrics import joint_segment, task_segment
+
+    def load(topic):
+        return _deserialize(bag, topic) if topic in bag.topics else []
+
+    refs, errs = load("/motion_controller/reference"), load("/motion_controller/error")
+    task_errs, states = load("/motion_controller/task_error"), load("/joint_states")
+    if not refs and not task_errs:
+        raise BagError(f"{bag.path} has no /motion_controller/reference or task_error "
+                       f"messages: nothing to report (topics: {sorted(bag.topics)})")
+    diag = _diagnostic_values(bag)
+    names = (list(refs[0][1].name) if refs else
+             diag[0]["joints"].split(",") if diag and "joints" in diag[0] else
+             [j for j in states[0][1].name] if states else [])
     switches = law_switches(bag)
-    first_law = bag.custom_data.get("controller", "")
-    # the law in force for each reference message: the last switch published before it
-    times = [raw.publish_time for raw, _ in refs]
-    law_of = []
-    k = 0
-    current = first_law or (switches[0][1] if switches and switches[0][0] <= times[0] else "?")
-    for t in times:
-        while k < len(switches) and switches[k][0] <= t:
-            current = switches[k][1]
-            k += 1
-        law_of.append(current)
-    ref_t = np.array([_stamp(d) for _, d in refs])
-    tau = np.array([list(d.effort) for _, d in refs])
-    err = _series(errs, "position") if errs else _derived_error(refs, states)
-    wall = np.array(times) * 1e-9
-    if effort_limit is None:
-        effort_limit = np.full(tau.shape[1], np.inf)
-    saturated = np.any(np.abs(tau) >= effort_limit - 1e-9, axis=1)
-    segments: list[Segment] = []
-    marks: list[float] = []
-    start = 0
-    for i in range(1, len(law_of) + 1):
-        if i == len(law_of) or law_of[i] != law_of[start]:
-            sel = slice(start, i)
-            t0, t1 = ref_t[start], ref_t[i - 1]
-            emask = (err.t >= t0) & (err.t <= t1)
-            e = err.x[emask] if err.x.size else np.zeros((0, tau.shape[1]))
-            period = np.diff(wall[sel])
-            rate = (i - start) / (wall[i - 1] - wall[start]) if i - start > 1 else np.nan
-            norms = np.linalg.norm(e, axis=1) if len(e) else np.array([np.nan])
-            segments.append(Segment(
-                law_of[start], float(t1 - t0), float(np.sqrt(np.mean(norms**2))),
-                float(np.abs(e).max()) if len(e) else float("nan"),
-                int(saturated[sel].sum()), float(rate),
-                float(np.median(period) * 1e3) if len(period) else float("nan"),
-                float(np.percentile(period, 99) * 1e3) if len(period) else float("nan")))
-            if i < len(law_of):
-                marks.append(float(ref_t[i]))
-            start = i
-    q = _series(states, "position")
-    return segments, marks, {"ref_t": ref_t, "q_d": np.array([list(d.position) for _, d in refs]),
-                             "tau": tau, "err": err, "q": q, "limit": effort_limit,
-                             "names": list(refs[0][1].name)}
+    before = bag.custom_data.get("controller") or next(
+        (kv["law"] for kv in diag if "law" in kv), "?")
+
+    def law_of(raw, msg) -> str:
+        """The law the controller names in the message, else the last switch before it: by
+        sim time when the controller's clock was the sim's (use_sim_time: stamps of days, not
+        of decades since 1970), else by wall time against the message's publish time."""
+        if msg.header.frame_id:
+            return msg.header.frame_id
+        law = before
+        for stamp_ns, name in switches:
+            now = stamp_to_ns(msg.header.stamp) if stamp_ns < SIM_CLOCK_BOUND else \
+                raw.publish_time
+            if stamp_ns > now:
+                break
+            law = name
+        return law
+
+    # one sample per monitor message: (sim t, law, space, index into its series)
+    ref = _columns(refs, names)
+    if errs:
+        err, joint_msgs = _columns(errs, names), errs
+    else:  # e = q_d − q from ~/reference and /joint_states of the same stamp
+        qs = _columns(states, names)
+        q_at = dict(zip(qs.t.tolist(), qs.x, strict=True))
+        joint_msgs = [(r, d) for r, d in refs if _stamp(d) in q_at]
+        both = _columns(joint_msgs, names)
+        err = Series(both.t, both.x - np.array([q_at[t] for t in both.t.tolist()]
+                                               ).reshape(both.x.shape))
+    task = _columns(task_errs, ["x", "y", "z", "rx", "ry", "rz"]) if task_errs else \
+        Series(np.empty(0), np.empty((0, 6)))
+    samples = sorted([(float(err.t[i]), law_of(*joint_msgs[i]), "joint", i)
+                      for i in range(len(err.t))] +
+                     [(float(task.t[i]), law_of(*task_errs[i]), "task", i)
+                      for i in range(len(task.t))])
+    t_cmd, tau, wall = _commands(bag, len(names))
+    if not len(t_cmd) and refs:  # no commands recorded: τ from ~/reference's effort
+        t_cmd, tau = ref.t, _columns(refs, names, "effort").x
+        wall = np.array([r.publish_time for r, _ in refs], dtype=np.int64)
+    limit, source = effort_limits(bag, names)
+    saturated = (np.any(np.abs(tau) >= limit - 1e-9 * np.maximum(limit, 1.0), axis=1)
+                 if limit is not None and len(tau) else np.zeros(len(t_cmd), dtype=bool))
+    groups: list[list[tuple]] = []
+    for s in samples:
+        if groups and (groups[-1][-1][1], groups[-1][-1][2]) == (s[1], s[2]):
+            groups[-1].append(s)
+        else:
+            groups.append([s])
+    segments, marks = [], []
+    for k, g in enumerate(groups):
+        t0 = g[0][0]
+        t1 = groups[k + 1][0][0] if k + 1 < len(groups) else g[-1][0]
+        last = k + 1 == len(groups)
+        in_seg = (t_cmd >= t0) & ((t_cmd <= t1) if last else (t_cmd < t1))
+        count = int(in_seg.sum())
+        span = (wall[in_seg].max() - wall[in_seg].min()) * 1e-9 if count > 1 else float("nan")
+        idx = [s[3] for s in g]
+        make = joint_segment if g[0][2] == "joint" else task_segment
+        series = err if g[0][2] == "joint" else task
+        segments.append(make(g[0][1], series.t[idx], series.x[idx],
+                             int(saturated[in_seg].sum()), count, span, end=t1))
+        if k > 0:
+            marks.append((t0, g[0][1]))
+    return Analysis(segments, marks, names, _columns(states, names), ref, err, task,
+                    Series(t_cmd, tau), limit, source)
 
 
-def table_with_periods(segments) -> str:
-    rows = ["| law | duration [s] | RMS ‖e‖ [rad] | max \\|e_i\\| [rad] | saturated | "
-            "rate [Hz] | period p50 / p99 [ms] |", "|---|---:|---:|---:|---:|---:|---:|"]
-    for s in segments:
-        rows.append(f"| {s.law} | {s.duration:.2f} | {s.rms_error:.2e} | {s.max_error:.2e} | "
-                    f"{s.saturations} | {s.loop_rate:,.0f} | {s.period_p50_ms:.3f} / "
-                    f"{s.period_p99_ms:.3f} |")
-    return "\n".join(rows)
-
-
-def plot(out: Path, marks: list[float], data: dict) -> list[Path]:
+def plot(out: Path, a: Analysis) -> list[Path]:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    def switches(ax, label: bool) -> None:
+        for t, law in a.marks:
+            ax.axvline(t, color="gray", lw=0.8, ls=":")
+            if label:
+                ax.annotate(law, (t, 1.0), xycoords=("data", "axes fraction"), fontsize=7,
+                            rotation=90, va="top", ha="right", color="dimgray")
+
     paths = []
-    names, ref_t, q_d = data["names"], data["ref_t"], data["q_d"]
-    n = len(names)
-    q = data["q"]
+    n = len(a.names)
     fig, axes = plt.subplots(n, 1, figsize=(9, 1.6 * n + 1), sharex=True, squeeze=False)
     for j, ax in enumerate(axes[:, 0]):
-        if q.x.size:
-            ax.plot(q.t, q.x[:, j], label="q", lw=1.2)
-        ax.plot(ref_t, q_d[:, j], "--", label="q_d", lw=1.0)
-        ax.set_ylabel(names[j].split("_")[-1] if "_" in names[j] else names[j], fontsize=8)
-        for m in marks:
-            ax.axvline(m, color="gray", lw=0.8, ls=":")
-    axes[0, 0].legend(loc="upper right", fontsize=8)
+        if a.q.x.size:
+            ax.plot(a.q.t, a.q.x[:, j], label="q", lw=1.2)
+        if a.ref.x.size:
+            ax.plot(a.ref.t, a.ref.x[:, j], "--", label="q_d", lw=1.0)
+        ax.set_ylabel(f"{a.names[j]}\n[rad]", fontsize=7)
+        switches(ax, j == 0)
+    axes[0, 0].legend(loc="lower right", fontsize=8)
     axes[-1, 0].set_xlabel("sim time [s]")
     fig.suptitle("joint positions and references (dotted: law switches)")
     fig.tight_layout()
@@ -172,32 +253,43 @@ def plot(out: Path, marks: list[float], data: dict) -> list[Path]:
     fig.savefig(paths[-1], dpi=90)
     plt.close(fig)
 
-    err = data["err"]
-    fig, ax = plt.subplots(figsize=(9, 3))
-    if err.x.size:
-        ax.semilogy(err.t, np.maximum(np.linalg.norm(err.x, axis=1), 1e-12))
-    for m in marks:
-        ax.axvline(m, color="gray", lw=0.8, ls=":")
-    ax.set_xlabel("sim time [s]")
-    ax.set_ylabel("‖e‖ [rad]")
-    ax.set_title("tracking error norm")
+    rows = 2 if a.task_err.x.size else 1
+    fig, axes = plt.subplots(rows, 1, figsize=(9, 2.6 * rows + 0.6), sharex=True,
+                             squeeze=False)
+    ax = axes[0, 0]
+    if a.err.x.size:
+        ax.semilogy(a.err.t, np.maximum(np.linalg.norm(a.err.x, axis=1), 1e-12), lw=1.0)
+    ax.set_ylabel("joint laws: ‖q_d − q‖ [rad]", fontsize=8)
+    switches(ax, True)
+    if rows == 2:
+        ax = axes[1, 0]
+        ax.semilogy(a.task_err.t, np.maximum(np.linalg.norm(a.task_err.x[:, :3], axis=1),
+                                             1e-12), lw=1.0, label="‖e_p‖ [m]")
+        ax.semilogy(a.task_err.t, np.maximum(np.linalg.norm(a.task_err.x[:, 3:], axis=1),
+                                             1e-12), lw=1.0, label="‖e_R‖ [rad]")
+        ax.set_ylabel("task laws", fontsize=8)
+        ax.legend(loc="upper right", fontsize=8)
+        switches(ax, False)
+    axes[-1, 0].set_xlabel("sim time [s]")
+    fig.suptitle("tracking error norms")
     fig.tight_layout()
     paths.append(out / "error.png")
     fig.savefig(paths[-1], dpi=90)
     plt.close(fig)
 
-    tau, limit = data["tau"], data["limit"]
     fig, axes = plt.subplots(n, 1, figsize=(9, 1.6 * n + 1), sharex=True, squeeze=False)
     for j, ax in enumerate(axes[:, 0]):
-        ax.plot(ref_t, tau[:, j], lw=1.0)
-        if np.isfinite(limit[j]):
-            ax.axhline(limit[j], color="r", ls="--", lw=0.8)
-            ax.axhline(-limit[j], color="r", ls="--", lw=0.8)
-        ax.set_ylabel(f"τ{j + 1} [N m]", fontsize=8)
-        for m in marks:
-            ax.axvline(m, color="gray", lw=0.8, ls=":")
+        if a.tau.x.size:
+            ax.plot(a.tau.t, a.tau.x[:, j], lw=1.0)
+        if a.limit is not None:
+            ax.axhline(a.limit[j], color="r", ls="--", lw=0.8)
+            ax.axhline(-a.limit[j], color="r", ls="--", lw=0.8)
+            ax.set_ylim(-1.15 * a.limit[j], 1.15 * a.limit[j])
+        ax.set_ylabel(f"τ {a.names[j]}\n[N·m]", fontsize=7)
+        switches(ax, j == 0)
     axes[-1, 0].set_xlabel("sim time [s]")
-    fig.suptitle("commanded torque and its limits (red)")
+    fig.suptitle(f"commanded torque per joint, each against its own limit (red; from "
+                 f"{a.limit_source})")
     fig.tight_layout()
     paths.append(out / "torque.png")
     fig.savefig(paths[-1], dpi=90)
@@ -207,21 +299,21 @@ def plot(out: Path, marks: list[float], data: dict) -> list[Path]:
 
 def make_report(bag_path: str | Path, out: str | Path | None = None) -> tuple[Path, str]:
     """Write the PNGs and report.md for a bag; return the folder and the table."""
+    from motion_control.core.metrics import LEGEND, table
+
     bag = read_bag(bag_path)
     out = Path(out) if out else Path(str(Path(bag_path).resolve()) + "_report")
     out.mkdir(parents=True, exist_ok=True)
-    limit = None
-    if "effort_limit" in bag.custom_data:
-        limit = np.array([float(x) for x in bag.custom_data["effort_limit"].split(",")])
-    segments, marks, data = analyse(bag, limit)
-    paths = plot(out, marks, data)
-    table = table_with_periods(segments)
-    md = [f"# Report for `{bag_path}`", "", table, ""]
+    a = analyse(bag)
+    paths = plot(out, a)
+    text = table(a.segments)
+    md = [f"# Report for `{bag_path}`", "", text, "", LEGEND,
+          f"Effort limits from {a.limit_source}.", ""]
     if bag.truncated:
         md.insert(1, "\n(the bag ends early: its recorder was killed; complete chunks only)")
     md += [f"![{p.stem}]({p.name})" for p in paths]
     (out / "report.md").write_text("\n".join(md) + "\n")
-    return out, table
+    return out, text
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -532,8 +532,13 @@ class ControllerCore:
                                  [Point(q_target, zero, zero, T_move)], self.t_last, self.t_last)
             how = (f" (Method 1: to q_d = {np.round(q_target[self.out], 4).tolist()} in "
                    f"{T_move:.2f} s)")
-        else:
-            self.task_reference.hold_at(T)
+        else:  # rest to rest in task space, as long as the joint-space move would take
+            T_move = target_move_time(self.q, q_target, self.model.velocity_limit)
+            zero = np.zeros(6)
+            self.task_reference.start(
+                [TaskPoint(T.translation, pin.Quaternion(T.rotation).coeffs(), zero, zero,
+                           T_move)], self.t_last, self.t_last)
+            how = f" ({self.loop.law.name}, in {T_move:.2f} s)"
         self.stats["targets"] += 1
         self.outcome = f"target pose accepted: p = {np.round(T.translation, 4).tolist()}{how}"
         self.log.info(self.outcome)

@@ -1,4 +1,12 @@
-"""Tracking metrics and the per-law table the demo and the report print."""
+"""Tracking metrics and the per-law table that ``report``, the demo and the offline demo print.
+
+One set of definitions, all norms (never one joint's value beside a norm):
+
+- joint laws: ‖e‖ = ‖q_d − q‖₂ over the joints [rad];
+- task laws: ‖e_p‖ = ‖p_d − p‖₂ [m] and ‖e_R‖ = ‖log(R_dᵀR)‖₂ [rad] (the last three entries
+  of ~/task_error);
+- RMS is over time, max is the largest norm at any one time.
+"""
 
 from __future__ import annotations
 
@@ -7,38 +15,81 @@ from dataclasses import dataclass
 
 import numpy as np
 
+NAN = float("nan")
+
 
 @dataclass
 class Segment:
-    """Tracking statistics of one law over one stretch of a run."""
+    """Tracking statistics of one law over one stretch of a run (sim time)."""
 
     law: str
-    duration: float  # s
-    rms_error: float  # rad, RMS over time of ‖e‖
-    max_error: float  # rad, max over time and joints of |e_i|
-    saturations: int  # steps with a clamped joint
-    loop_rate: float  # commands per second of wall time (nan when not measured)
-    period_p50_ms: float = float("nan")  # between commands, wall time
-    period_p99_ms: float = float("nan")
+    space: str  # "joint" or "task"
+    start: float  # s, sim time of the first sample
+    duration: float  # s, from the first sample to the next segment's first (or the last)
+    rms_error: float  # joint: rad, RMS of ‖e‖; task: m, RMS of ‖e_p‖
+    max_error: float  # joint: rad, max of ‖e‖; task: m, max of ‖e_p‖
+    max_rotation_error: float = NAN  # task: rad, max of ‖e_R‖
+    saturations: int = 0  # commands with a joint at its effort limit
+    commands: int = 0  # commands computed in the segment
+    loop_rate: float = NAN  # commands per second of wall time (nan when not measured)
+
+    def __repr__(self) -> str:
+        return (f"Segment({self.law}, {self.space}, {self.start:.3f}+{self.duration:.3f} s, "
+                f"max {self.max_error:.3g})")
 
 
-def segment(law: str, t: np.ndarray, e: np.ndarray, saturations: int = 0,
-            wall_time: float = float("nan")) -> Segment:
-    """Statistics of error samples e (K, n) taken at times t (K,)."""
+def joint_segment(law: str, t: np.ndarray, e: np.ndarray, saturations: int = 0,
+                  commands: int = 0, wall_time: float = NAN, end: float | None = None
+                  ) -> Segment:
+    """Statistics of joint errors e (K, n) sampled at sim times t (K,); the segment lasts to
+    ``end`` (default t[-1])."""
     if len(t) == 0:
-        return Segment(law, 0.0, float("nan"), float("nan"), saturations, float("nan"))
+        return Segment(law, "joint", NAN, 0.0, NAN, NAN, NAN, saturations, commands)
     norms = np.linalg.norm(e, axis=1)
-    rate = len(t) / wall_time if wall_time and np.isfinite(wall_time) else float("nan")
-    return Segment(law, float(t[-1] - t[0]), float(np.sqrt(np.mean(norms**2))),
-                   float(np.abs(e).max()), int(saturations), rate)
+    return Segment(law, "joint", float(t[0]), float((t[-1] if end is None else end) - t[0]),
+                   float(np.sqrt(np.mean(norms**2))), float(norms.max()), NAN,
+                   int(saturations), int(commands), rate(commands, wall_time))
+
+
+def task_segment(law: str, t: np.ndarray, e: np.ndarray, saturations: int = 0,
+                 commands: int = 0, wall_time: float = NAN, end: float | None = None
+                 ) -> Segment:
+    """Statistics of task errors e (K, 6) = [e_p; e_R] sampled at sim times t (K,)."""
+    if len(t) == 0:
+        return Segment(law, "task", NAN, 0.0, NAN, NAN, NAN, saturations, commands)
+    p, r = np.linalg.norm(e[:, :3], axis=1), np.linalg.norm(e[:, 3:], axis=1)
+    return Segment(law, "task", float(t[0]), float((t[-1] if end is None else end) - t[0]),
+                   float(np.sqrt(np.mean(p**2))), float(p.max()), float(r.max()),
+                   int(saturations), int(commands), rate(commands, wall_time))
+
+
+def rate(count: int, wall_time: float) -> float:
+    """count / wall_time (1/s); nan when not measured."""
+    if count < 2 or not np.isfinite(wall_time) or wall_time <= 0:
+        return NAN
+    return (count - 1) / wall_time
+
+
+def _num(x: float, unit: str = "") -> str:
+    return "-" if not np.isfinite(x) else f"{x:.2e}{' ' + unit if unit else ''}"
+
+
+LEGEND = ("‖e‖: joint laws ‖q_d − q‖ over the joints [rad], task laws the position error "
+          "‖p_d − p‖ [m]; ‖e_R‖: task laws' orientation error [rad]. All norms: RMS over time, "
+          "max at any one time. saturated: commands with a joint at its effort limit; rate: "
+          "commands per second of wall time.")
 
 
 def table(segments: Sequence[Segment]) -> str:
-    """A Markdown table, one row per segment."""
-    rows = ["| law | duration [s] | RMS ‖e‖ [rad] | max ‖e‖∞ [rad] | saturated steps | "
-            "loop rate [Hz] |", "|---|---:|---:|---:|---:|---:|"]
+    """A Markdown table, one row per segment (plain text too: no escapes in it)."""
+    rows = ["| law | space | from [s] | duration [s] | RMS ‖e‖ | max ‖e‖ | max ‖e_R‖ [rad] | "
+            "saturated | commands | rate [Hz] |",
+            "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for s in segments:
-        rate = "-" if not np.isfinite(s.loop_rate) else f"{s.loop_rate:,.0f}"
-        rows.append(f"| {s.law} | {s.duration:.2f} | {s.rms_error:.2e} | {s.max_error:.2e} | "
-                    f"{s.saturations} | {rate} |")
+        unit = "rad" if s.space == "joint" else "m"
+        r = "-" if not np.isfinite(s.loop_rate) else f"{s.loop_rate:,.0f}"
+        start = "-" if not np.isfinite(s.start) else f"{s.start:.3f}"
+        rows.append(f"| {s.law} | {s.space} | {start} | {s.duration:.3f} | "
+                    f"{_num(s.rms_error, unit)} | {_num(s.max_error, unit)} | "
+                    f"{_num(s.max_rotation_error)} | {s.saturations} | {s.commands} | {r} |")
     return "\n".join(rows)

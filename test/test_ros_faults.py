@@ -185,3 +185,45 @@ def test_watchdog_gravity_hold_commands_g_of_the_last_state(system):
         system.commands[-1], g, atol=1e-6), 10, "gravity-hold commands")
     system.probe.wait_for(lambda: system.latest_diag().get("watchdog") == "stale", 5,
                           "diagnostics to say stale")
+
+
+# --------------------------------------------------------------------------- clean stops
+def test_every_executable_stops_cleanly_mid_run_on_sigterm_and_the_demo_on_both(tmp_path):
+    """issue 14: each long-running executable, stopped with SIGTERM while it works (the loop
+    closed, a bag being written, a replay publishing; SIGINT is what every Session's exit
+    sends them), and the demo on SIGINT and on SIGTERM while its motion runs: exit 0 (the
+    demo: 130, an interrupted run) and nothing after the signal but INFO — no traceback,
+    FATAL, ERROR or WARN (the EventsExecutor's "Error occurred at: ... publish" was a WARN)."""
+    from ros_helpers import CONFIG, UNCLEAN, Proc, Session, fresh_domain
+
+    golden = sorted(p for p in (CONFIG.parent / "test" / "data").iterdir()
+                    if (p / "metadata.yaml").is_file())[0]
+    params = ("--ros-args", "--params-file", str(CONFIG / "iiwa.yaml"))
+    with Session(tmp_path) as session:
+        procs = [session.start("sim", *params), session.start("controller", *params),
+                 session.start("record", "-o", str(tmp_path / "bag"), "--quiet"),
+                 session.start("replay", str(golden), "--loop", "--topics",
+                               "/motion_controller/joint_trajectory")]
+        from sensor_msgs.msg import JointState
+
+        states: list = []
+        session.probe.node.create_subscription(JointState, "/joint_states", states.append, 10)
+        both = Proc("sim_and_controller", list(params), fresh_domain(), tmp_path)
+        demos = {sig: Proc("demo", ["--out", str(tmp_path / f"demo{int(sig)}"),
+                                    "--seconds-per-law", "5"], fresh_domain(), tmp_path)
+                 for sig in (signal.SIGINT, signal.SIGTERM)}
+        session.probe.wait_for(lambda: states and stamp(states[-1]) > 1.0, 60, "1 s of sim")
+        session.probe.wait_for(lambda: all("trajectory sent" in d.output()
+                                           for d in demos.values()), 90, "the demos' motion")
+        session.probe.wait_for(lambda: "first state" in both.output(), 60,
+                               "sim_and_controller running")
+        stops = [(p, signal.SIGTERM) for p in [*procs, both]] + \
+            [(d, sig) for sig, d in demos.items()]
+        for p, sig in stops:
+            before = len(p.output())
+            code = p.stop(sig)
+            after = p.output()[before:]
+            for mark in (*UNCLEAN, "[WARN]", "[ERROR]"):
+                assert mark not in after, f"{p.name} printed {mark!r} on {sig!r}:\n{after}"
+            assert code == (130 if p.name == "demo" else 0), f"{p.name}: {code}\n{after}"
+        session.procs.clear()  # stopped and checked above

@@ -56,15 +56,12 @@ class Demo:
     def __init__(self, node) -> None:
         from rcl_interfaces.srv import SetParameters
         from sensor_msgs.msg import JointState
-        from trajectory_msgs.msg import JointTrajectory
 
         self.node = node
         self.errors: list[tuple[float, float, np.ndarray]] = []  # (sim t, wall t, e)
         self.non_finite = 0
         node.create_subscription(JointState, "/motion_controller/error", self._on_error, 100)
         node.create_subscription(JointState, "/motion_controller/reference", self._on_ref, 100)
-        self.traj_pub = node.create_publisher(JointTrajectory,
-                                              "/motion_controller/joint_trajectory", 10)
         self.params = node.create_client(SetParameters, "/motion_controller/set_parameters")
 
     def _on_error(self, msg) -> None:
@@ -75,6 +72,11 @@ class Demo:
         tau = np.array(msg.effort)
         if not np.isfinite(tau).all():
             self.non_finite += 1
+
+    def recorder_ready(self) -> bool:
+        """The recorder has subscribed to the controller's error (its bag then holds the run)."""
+        return any(s.node_name == "recorder" for s in
+                   self.node.get_subscriptions_info_by_topic("/motion_controller/error"))
 
     def sim_time(self) -> float:
         return self.errors[-1][0] if self.errors else -1.0
@@ -89,9 +91,13 @@ class Demo:
         return self.params.call_async(req)
 
 
-def spin_until(executor, predicate, timeout: float, what: str) -> None:
+def spin_until(executor, predicate, timeout: float, what: str, stop=None) -> None:
+    """Spin until ``predicate()``; TimeoutError after ``timeout`` s, KeyboardInterrupt once
+    ``stop`` (a StopSignals) saw SIGINT or SIGTERM."""
     end = time.monotonic() + timeout
     while not predicate():
+        if stop is not None and stop.requested:
+            raise KeyboardInterrupt
         if time.monotonic() > end:
             raise TimeoutError(f"timed out after {timeout:.0f} s waiting for {what}")
         executor.spin_once(timeout_sec=0.05)
@@ -117,6 +123,14 @@ def stop(procs: list[subprocess.Popen]) -> None:
 
 
 def run_ros(args) -> int:
+    """The demo over DDS; SIGINT and SIGTERM stop it cleanly (children too): exit 130."""
+    from motion_control.ros.run import StopSignals
+
+    with StopSignals() as signals:
+        return _run_ros(args, signals)
+
+
+def _run_ros(args, signals) -> int:
     import rclpy
 
     from motion_control.ros.run import close, make_executor
@@ -149,28 +163,38 @@ def run_ros(args) -> int:
         [sys.executable, "-m", "motion_control.cli.record", "-o", str(bag_dir), "--quiet"],
         stdout=fh, stderr=subprocess.STDOUT, start_new_session=True,
         env={**os.environ, "PYTHONUNBUFFERED": "1"}))
-    rclpy.init(args=["demo"])
+    from rclpy.signals import SignalHandlerOptions
+
+    rclpy.init(args=["demo"], signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("demo")
     executor = make_executor("events")
     executor.add_node(node)
     demo = Demo(node)
     try:
-        spin_until(executor, lambda: demo.sim_time() > 0.2, 60, "the control loop to run")
+        spin_until(executor, lambda: demo.sim_time() > 0.2, 60, "the control loop to run",
+                   signals)
         duration = args.seconds_per_law * len(LAWS)
-        spin_until(executor, lambda: demo.traj_pub.get_subscription_count() >= 2, 20,
-                   "the controller and the recorder")
+        spin_until(executor, lambda: demo.recorder_ready(), 20, "the recorder", signals)
         from trajectory_msgs.msg import JointTrajectory
+
+        from motion_control.cli.send_trajectory import NoAnswerError, send
 
         t0 = demo.sim_time()
         # longer than the schedule: a law whose switch is answered late still gets its time
-        demo.traj_pub.publish(JointTrajectory(joint_names=JOINTS,
-                                              points=motion_points(2 * duration + 0.5)))
+        try:
+            answer = send(node, lambda t: executor.spin_once(timeout_sec=t), JointTrajectory(
+                joint_names=JOINTS, points=motion_points(2 * duration + 0.5)),
+                "joint_trajectory", wait=20)
+        except NoAnswerError as exc:
+            raise RuntimeError(f"the trajectory: {exc}") from None
+        if answer.level != answer.OK:
+            raise RuntimeError(f"the trajectory was refused: {answer.message}")
         print(f"demo: trajectory sent at sim t = {t0:.3f} s; {len(LAWS)} laws, "
               f"{args.seconds_per_law} s each", flush=True)
         for k, law in enumerate(LAWS):
             if k > 0:
                 future = demo.set_controller(law)
-                spin_until(executor, future.done, 10, f"the switch to {law}")
+                spin_until(executor, future.done, 10, f"the switch to {law}", signals)
                 res = future.result().results[0]
                 if not res.successful:
                     raise RuntimeError(f"switch to {law} refused: {res.reason}")

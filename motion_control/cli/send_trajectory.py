@@ -154,9 +154,6 @@ def main(argv: list[str] | None = None) -> int:
     from diagnostic_msgs.msg import DiagnosticStatus
     from rclpy.utilities import remove_ros_args
 
-    from motion_control.ros.controller_node import STATUS_QOS
-    from motion_control.ros.messages import digest
-
     argv = list(sys.argv if argv is None else argv)
     ap = argparse.ArgumentParser(prog="send_trajectory", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -185,50 +182,74 @@ def main(argv: list[str] | None = None) -> int:
     rclpy.init(args=argv)
     node = rclpy.create_node("send_trajectory", start_parameter_services=False)
     try:
-        pub = node.create_publisher(type(msg), f"{args.controller}/{suffix}", 10)
-        topic = pub.topic_name
-        status_topic = node.resolve_topic_name(f"{args.controller}/trajectory_status")
-        answers: list[DiagnosticStatus] = []
-        status_sub = node.create_subscription(DiagnosticStatus, status_topic, answers.append,
-                                              STATUS_QOS)
-        end = time.monotonic() + args.wait
-        while not controller_matched(node, pub, status_sub, topic, status_topic):
-            if time.monotonic() > end:
-                print(f"send_trajectory: no controller subscribes to {topic} and answers on "
-                      f"{status_topic} after {args.wait:g} s (is it running, in this "
-                      f"namespace and ROS_DOMAIN_ID?)", file=sys.stderr)
-                return 3
-            rclpy.spin_once(node, timeout_sec=0.05)
-        # a writer can see a reader before the reader has matched the writer: let both ends
-        # settle, and drain the answers kept for late joiners (they answer earlier messages)
-        end = time.monotonic() + SETTLE
-        while time.monotonic() < end:
-            rclpy.spin_once(node, timeout_sec=0.05)
-        answers.clear()
-        key = digest(msg)
-        pub.publish(msg)
-        end = time.monotonic() + args.answer_timeout
-        while True:
-            mine = [a for a in answers if a.name == topic
-                    and any(kv.key == "digest" and kv.value == key for kv in a.values)]
-            if mine:
-                break
-            if time.monotonic() > end:
-                print(f"send_trajectory: published {what} on {topic}, but the controller did "
-                      f"not answer within {args.answer_timeout:g} s", file=sys.stderr)
-                return 3
-            rclpy.spin_once(node, timeout_sec=0.05)
-        answer = mine[0]
-        if answer.level == DiagnosticStatus.OK:
-            print(f"send_trajectory: {answer.message}")
-            return 0
-        print(f"send_trajectory: refused by the controller: {answer.message}", file=sys.stderr)
-        return 1
+        answer = send(node, lambda t: rclpy.spin_once(node, timeout_sec=t), msg, suffix,
+                      args.controller, args.wait, args.answer_timeout)
+    except NoAnswerError as exc:
+        print(f"send_trajectory: {what}: {exc}", file=sys.stderr)
+        return 3
     except KeyboardInterrupt:
         return 130
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
+    if answer.level == DiagnosticStatus.OK:
+        print(f"send_trajectory: {answer.message}")
+        return 0
+    print(f"send_trajectory: refused by the controller: {answer.message}", file=sys.stderr)
+    return 1
+
+
+class NoAnswerError(Exception):
+    """No controller to send to, or no answer from it in time."""
+
+
+def send(node, spin_once, msg, suffix: str, controller: str = CONTROLLER, wait: float = 10.0,
+         answer_timeout: float = 5.0):
+    """Publish ``msg`` on ``<controller>/<suffix>`` once the controller itself has matched,
+    and return its answer (a DiagnosticStatus from ~/trajectory_status: level OK accepted,
+    ERROR refused, ``message`` says what or why). ``spin_once(timeout)`` spins ``node``.
+    NoAnswerError when no controller matched within ``wait`` s or none answered within
+    ``answer_timeout`` s."""
+    from diagnostic_msgs.msg import DiagnosticStatus
+
+    from motion_control.ros.controller_node import STATUS_QOS
+    from motion_control.ros.messages import digest
+
+    pub = node.create_publisher(type(msg), f"{controller}/{suffix}", 10)
+    topic = pub.topic_name
+    status_topic = node.resolve_topic_name(f"{controller}/trajectory_status")
+    answers: list[DiagnosticStatus] = []
+    status_sub = node.create_subscription(DiagnosticStatus, status_topic, answers.append,
+                                          STATUS_QOS)
+    try:
+        end = time.monotonic() + wait
+        while not controller_matched(node, pub, status_sub, topic, status_topic):
+            if time.monotonic() > end:
+                raise NoAnswerError(
+                    f"no controller subscribes to {topic} and answers on {status_topic} "
+                    f"after {wait:g} s (is it running, in this namespace and ROS_DOMAIN_ID?)")
+            spin_once(0.05)
+        # a writer can see a reader before the reader has matched the writer: let both ends
+        # settle, and drain the answers kept for late joiners (they answer earlier messages)
+        end = time.monotonic() + SETTLE
+        while time.monotonic() < end:
+            spin_once(0.05)
+        answers.clear()
+        key = digest(msg)
+        pub.publish(msg)
+        end = time.monotonic() + answer_timeout
+        while True:
+            for a in answers:
+                if a.name == topic and any(kv.key == "digest" and kv.value == key
+                                           for kv in a.values):
+                    return a
+            if time.monotonic() > end:
+                raise NoAnswerError(f"published on {topic}, but the controller did not "
+                                    f"answer within {answer_timeout:g} s")
+            spin_once(0.05)
+    finally:
+        node.destroy_subscription(status_sub)
+        node.destroy_publisher(pub)
 
 
 if __name__ == "__main__":

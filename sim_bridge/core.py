@@ -82,6 +82,8 @@ def load_world(values: Mapping[str, Any], log) -> tuple[World, str, Any]:
         if tmp is not None:
             tmp.cleanup()
         raise ValueError(f"cannot simulate {what}: {exc}") from None
+    for warning in world.warnings():  # once per world, in words, through the node's logger
+        log.warning(f"{what}: {warning}")
     return world, what, tmp
 
 

@@ -8,12 +8,62 @@ noise are then added explicitly, only when asked for, and are known.
 
 from __future__ import annotations
 
+import contextlib
 import math
-from collections.abc import Mapping, Sequence
+import os
+import re
+import sys
+import tempfile
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-import pybullet as p
+
+
+@contextlib.contextmanager
+def native_output(lines: list[str]) -> Iterator[None]:
+    """Capture what C code prints on file descriptors 1 and 2 (pybullet's b3Warning and
+    build-time lines, which bypass Python) into ``lines``, instead of the terminal."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
+    with tempfile.TemporaryFile(mode="w+b") as tmp:
+        try:
+            os.dup2(tmp.fileno(), 1)
+            os.dup2(tmp.fileno(), 2)
+            yield
+        finally:
+            os.dup2(saved[0], 1)
+            os.dup2(saved[1], 2)
+            for fd in saved:
+                os.close(fd)
+            tmp.seek(0)
+            lines += [x for x in tmp.read().decode(errors="replace").splitlines() if x.strip()]
+
+
+_IMPORT_OUTPUT: list[str] = []
+with native_output(_IMPORT_OUTPUT):  # "pybullet build time: ...": not the user's concern
+    import pybullet as p
+
+BAD_INERTIA = re.compile(r"Bad inertia tensor properties, setting inertia to zero for link: "
+                         r"(\S+)")
+
+
+def native_warnings(lines: Sequence[str]) -> list[str]:
+    """pybullet's native messages in words, each once: the links whose URDF inertia it
+    zeroed (one sentence for all of them), and any other line as it is (b3Warning location
+    lines dropped)."""
+    bad = list(dict.fromkeys(m.group(1) for x in lines if (m := BAD_INERTIA.search(x))))
+    other = list(dict.fromkeys(x.strip() for x in lines if not BAD_INERTIA.search(x)
+                               and not x.startswith(("b3Warning[", "b3Printf"))
+                               and "pybullet build time" not in x))
+    out = []
+    if bad:
+        out.append(f"the URDF gives link(s) {', '.join(bad)} an inertia tensor no rigid body "
+                   f"can have (principal moments break the triangle inequality): pybullet "
+                   f"simulates them with zero rotational inertia (mass and centre of mass "
+                   f"kept), and the controller's model does the same to match")
+    return out + [f"pybullet: {x}" for x in other]
 
 GRAVITY = 9.81
 
@@ -57,12 +107,23 @@ class World:
 
     def __init__(self, config: WorldConfig) -> None:
         self.config = config
-        self.client = p.connect(p.DIRECT)
+        self.native: list[str] = []  # what pybullet printed natively while loading
         try:
-            self._build(config)
-        except Exception:
-            p.disconnect(self.client)
-            raise
+            with native_output(self.native):
+                self.client = p.connect(p.DIRECT)
+                try:
+                    self._build(config)
+                except Exception:
+                    p.disconnect(self.client)
+                    raise
+        except p.error as exc:  # what pybullet printed says why (e.g. the URDF's parse error)
+            said = [x.strip() for x in self.native if "pybullet build time" not in x]
+            raise p.error(f"{exc}; pybullet printed: {' / '.join(said[-5:])}" if said
+                          else str(exc)) from None
+
+    def warnings(self) -> list[str]:
+        """pybullet's native warnings from loading this world, in words, each once."""
+        return native_warnings(self.native)
 
     def _build(self, cfg: WorldConfig) -> None:
         c = self.client

@@ -418,3 +418,6 @@ def test_record_all_topics_stops_by_itself_after_max_duration(tmp_path):
     got = recorded_numbers(out)
     assert got == list(range(len(got))) and len(got) >= 290  # discovery may cost the first few
     check_bag(out)
+    # it says when /numbers began (its first message), once
+    starts = [line for line in rec.output().splitlines() if "recording from +" in line]
+    assert [s.split(":")[0] for s in starts if "/numbers" in s] == ["[record] /numbers"]

@@ -219,3 +219,19 @@ def test_help_prints_every_parameter_and_starts_no_node(exe, schema):
     for p in params:
         assert f"  {p.name} ({p.kind}, default {p.default!r}" in r.stdout, p.name
     assert "[INFO]" not in r.stdout + r.stderr  # no node came up
+
+
+@pytest.mark.parametrize("exe", ["controller", "sim", "sim_and_controller", "send_trajectory",
+                                 "param", "record", "replay", "report", "demo",
+                                 "task_to_joint"])
+def test_every_help_is_plain_text_and_starts_nothing(exe):
+    """issue 14: --help showed reStructuredText's ``quotes``; it must also never start a
+    node (controller --help used to)."""
+    import subprocess
+
+    from ros_helpers import BIN, ros_env
+
+    r = subprocess.run([str(BIN / exe), "--help"], capture_output=True, text=True, timeout=60,
+                       env=ros_env(fresh_domain()))
+    assert r.returncode == 0 and r.stdout.startswith("usage:"), (exe, r.stdout, r.stderr)
+    assert "``" not in r.stdout and "[INFO]" not in r.stdout + r.stderr, r.stdout

@@ -151,3 +151,29 @@ def test_the_urdf_comes_from_robot_description_then_urdf_path_then_robot(tmp_pat
 
     with pytest.raises(SettingsError, match="mode must be one of 'lockstep', 'realtime'"):
         load_world({"mode": "fast"}, Log())
+
+
+def test_pybullets_native_warnings_reach_the_log_once_in_words(capfd):
+    """The xarm6 URDF's bad inertias made pybullet's C code print "Bad inertia tensor" lines
+    straight to the terminal, twice per link. Now: one WARN through the node's logger naming
+    the links (those the model's own check finds invalid), nothing on stdout or stderr; a
+    valid URDF gives no warning."""
+    import pinocchio as pin
+
+    from motion_control.core.model import physically_valid
+    from motion_control.core.robots import builtin_urdf_path
+
+    log = Log()
+    w, _, _ = load_world({"robot": "xarm6"}, log)
+    w.close()
+    model = pin.buildModelFromUrdf(str(builtin_urdf_path("xarm6")))
+    invalid = [f.name for f in model.frames if f.type == pin.FrameType.BODY
+               and not physically_valid(model.inertias[f.parentJoint].inertia)]
+    warnings = [m for level, m in log.lines if level == "warning"]
+    assert len(warnings) == 1 and invalid, (warnings, invalid)
+    assert all(link in warnings[0] for link in invalid) and "zero rotational" in warnings[0]
+    out, err = capfd.readouterr()
+    assert "inertia" not in out + err and "b3Warning" not in out + err
+    log = Log()
+    load_world({"robot": "iiwa"}, log)[0].close()
+    assert not [m for level, m in log.lines if level == "warning"]

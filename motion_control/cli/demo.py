@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from motion_control.cli import help_text
 from motion_control.core.robots import BUILTIN_ROBOTS, config_dir
 from motion_control.ros.messages import stamp_to_sec
 
@@ -246,7 +247,7 @@ def analyse_bag(bag_dir: Path):
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="demo", description=__doc__)
+    ap = argparse.ArgumentParser(prog="demo", description=help_text(__doc__))
     ap.add_argument("--offline", action="store_true", help="pybullet only, no ROS")
     ap.add_argument("--realtime", action="store_true", help="sim in realtime mode (1 kHz)")
     ap.add_argument("--seconds-per-law", type=float, default=2.0, help="sim seconds per law")

@@ -8,6 +8,7 @@ import time
 
 import numpy as np
 
+from motion_control.cli import help_text
 from motion_control.core.gains import make_gains
 from motion_control.core.laws import JOINT_LAWS, make_law
 from motion_control.core.loop import ControlLoop
@@ -22,7 +23,7 @@ AMPLITUDE = np.array([0.3, 0.2, 0.3, 0.25, 0.4, 0.4, 0.5])
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__)
+    ap = argparse.ArgumentParser(description=help_text(__doc__))
     ap.add_argument("--duration", type=float, default=4.0, help="sim seconds per law")
     args = ap.parse_args(argv)
     model = RobotModel.from_builtin("iiwa")

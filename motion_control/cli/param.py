@@ -16,6 +16,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from motion_control.cli import help_text
+
 TYPE_NAMES = {1: "boolean", 2: "integer", 3: "double", 4: "string", 5: "byte array",
               6: "boolean array", 7: "integer array", 8: "double array", 9: "string array"}
 GET_LABELS = {1: ("Boolean value is:", "bool_value"), 2: ("Integer value is:", "integer_value"),
@@ -124,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     from rclpy.utilities import remove_ros_args
 
     argv = list(sys.argv if argv is None else argv)
-    ap = argparse.ArgumentParser(prog="param", description=__doc__,
+    ap = argparse.ArgumentParser(prog="param", description=help_text(__doc__),
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="verb", required=True)
     for verb, extra in (("get", ["name"]), ("set", ["name", "value"]),

@@ -17,6 +17,8 @@ import time
 from datetime import datetime
 from pathlib import Path
 
+from motion_control.cli import help_text
+
 #: The package's topics and their types: subscribed at once, before discovery lists them.
 DEFAULT_TOPICS = {
     "/joint_states": "sensor_msgs/msg/JointState",
@@ -46,6 +48,7 @@ class Recorder:
         self.with_info = with_info
         self.subs: dict[str, object] = {}
         self.counts: dict[str, int] = {}
+        self.t0 = time.monotonic()  # when recording began: each topic's start is told from it
 
     def discover(self) -> None:
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -96,6 +99,9 @@ class Recorder:
     def _on(self, topic: str, data: bytes, recv: int | None, sent: int | None) -> None:
         recv = recv or time.time_ns()
         self.writer.write(topic, data, recv, sent or recv)
+        if not self.counts[topic]:  # the first message: say when this topic's record starts
+            print(f"[record] {topic}: recording from +{time.monotonic() - self.t0:.2f} s",
+                  file=sys.stderr, flush=True)
         self.counts[topic] += 1
 
     def progress(self) -> str:
@@ -122,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
     from motion_control.ros.run import StopSignals, close, make_executor
 
     argv = list(sys.argv if argv is None else argv)
-    ap = argparse.ArgumentParser(prog="record", description=__doc__,
+    ap = argparse.ArgumentParser(prog="record", description=help_text(__doc__),
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("topics", nargs="*", help="topics to record (default: the package's)")
     ap.add_argument("-o", "--output", help="bag folder (default rosbag2_<date>-<time>)")

@@ -15,6 +15,7 @@ import sys
 import time
 
 from motion_control.bag.reader import BagError, read_bag
+from motion_control.cli import help_text
 from motion_control.cli.record import message_class
 from motion_control.ros.run import StopSignals, wait_for_subscribers
 
@@ -50,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
     from rosgraph_msgs.msg import Clock
 
     argv = list(sys.argv if argv is None else argv)
-    ap = argparse.ArgumentParser(prog="replay", description=__doc__,
+    ap = argparse.ArgumentParser(prog="replay", description=help_text(__doc__),
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("bag")
     ap.add_argument("--rate", type=float, default=1.0, help="speed factor (2: twice as fast)")

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from motion_control.bag.reader import Bag, BagError, read_bag
+from motion_control.cli import help_text
 from motion_control.ros.messages import stamp_to_ns, stamp_to_sec
 
 SIM_CLOCK_BOUND = 10**17  # ns (3 years): a stamp below it is sim time, above it wall time
@@ -317,7 +318,7 @@ def make_report(bag_path: str | Path, out: str | Path | None = None) -> tuple[Pa
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="report", description=__doc__,
+    ap = argparse.ArgumentParser(prog="report", description=help_text(__doc__),
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("bag")
     ap.add_argument("-o", "--output", help="folder for the PNGs and report.md "

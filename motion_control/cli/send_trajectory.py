@@ -26,6 +26,7 @@ from pathlib import Path
 import yaml
 from builtin_interfaces.msg import Duration
 
+from motion_control.cli import help_text
 from motion_control.core.errors import TrajectoryError
 from motion_control.core.task_trajectory import TaskPoint, validate_task_points
 from motion_control.core.trajectory import Point, validate
@@ -155,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
     from rclpy.utilities import remove_ros_args
 
     argv = list(sys.argv if argv is None else argv)
-    ap = argparse.ArgumentParser(prog="send_trajectory", description=__doc__,
+    ap = argparse.ArgumentParser(prog="send_trajectory", description=help_text(__doc__),
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--file", help="YAML file with joint_names and points")
     ap.add_argument("--joints", nargs="+", help="joint names (with --point/--time)")

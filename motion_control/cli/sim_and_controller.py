@@ -8,10 +8,19 @@ import sys
 
 
 def main(args: list[str] | None = None) -> int:
+    from motion_control.core import parameters
     from motion_control.ros.controller_node import ControllerNode
-    from motion_control.ros.run import executor_choice, run
+    from motion_control.ros.run import executor_choice, print_help, run
     from sim_bridge.node import SimNode
+    from sim_bridge.parameters import SIM
 
+    summary = ("sim_and_controller: the sim and the controller in one process; --ros-args "
+               "apply to both nodes, each reading the parameters it declares (the sim's "
+               "first, then the controller's own).")
+    names = {p.name for p in SIM}
+    both = [*SIM, *(p for p in parameters.CONTROLLER if p.name not in names)]
+    if print_help(args, "sim_and_controller", summary, both):
+        return 0
     return run([SimNode, ControllerNode], args, executor=executor_choice(args))
 
 

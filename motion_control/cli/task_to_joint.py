@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from motion_control.cli import help_text
 from motion_control.core.errors import MotionControlError
 from motion_control.core.method1 import RATES, Method1
 from motion_control.core.model import RobotModel
@@ -67,7 +68,7 @@ def task_to_joint(model: RobotModel, frame: str, points: list[TaskPoint], q_star
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="task_to_joint", description=__doc__,
+    ap = argparse.ArgumentParser(prog="task_to_joint", description=help_text(__doc__),
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("file", help="the task trajectory YAML file")
     ap.add_argument("--robot", default="iiwa", choices=sorted(BUILTIN_ROBOTS),

@@ -91,10 +91,9 @@ def test_send_trajectory_reports_what_the_controller_did_even_with_a_recorder_fi
                                   env=env, capture_output=True, text=True, timeout=90)
 
         session.start("controller", "--ros-args", "--params-file", str(CONFIG / "iiwa.yaml"))
-        for _ in range(40):  # right after start: refused, "no /joint_states received yet"
-            r = send("--joints", "lbr_iiwa_joint_4", "--point", "-1.2", "--time", "1.0")
-            if r.returncode != 1 or "no /joint_states" not in r.stderr:
-                break
+        # at once: the controller's first answer is "no /joint_states received yet" (it has
+        # just started); send_trajectory resends until it runs
+        r = send("--joints", "lbr_iiwa_joint_4", "--point", "-1.2", "--time", "1.0")
         assert r.returncode == 0 and "trajectory accepted: 1 points" in r.stdout, r.stderr
         r = send("--joints", "iiwa_joint_4", "--point", "1.0", "--time", "1.0")
         assert r.returncode == 1 and "unknown joint names ['iiwa_joint_4']" in r.stderr
@@ -235,3 +234,38 @@ def test_every_help_is_plain_text_and_starts_nothing(exe):
                        env=ros_env(fresh_domain()))
     assert r.returncode == 0 and r.stdout.startswith("usage:"), (exe, r.stdout, r.stderr)
     assert "``" not in r.stdout and "[INFO]" not in r.stdout + r.stderr, r.stdout
+
+
+def test_the_readmes_typical_session_runs_start_to_finish(tmp_path):
+    """The README's "typical session" block, run as written (its own domain substituted, the
+    bag in a scratch folder): every step does what its comment says, and the report of the
+    bag it recorded names each law that ran."""
+    import os
+    import re
+    import subprocess
+
+    from ros_helpers import ros_env
+
+    root = CONFIG.parent
+    readme = (root / "README.md").read_text()
+    block = readme.split("A typical session", 1)[1].split("```bash\n", 1)[1].split("```", 1)[0]
+    domain = fresh_domain()
+    script = re.sub(r"ROS_DOMAIN_ID=\d+", f"ROS_DOMAIN_ID={domain}", block)
+    for d in ("scripts", "config"):
+        (tmp_path / d).symlink_to(root / d)
+    env = {**ros_env(domain), "MC_VENV": str(root / ".venv")}
+    env.pop("VIRTUAL_ENV", None)
+    r = subprocess.run(["bash", "-c", script], cwd=tmp_path, env=env, capture_output=True,
+                       text=True, timeout=150)
+    out = r.stdout + r.stderr
+    assert "Traceback" not in out and "[FATAL]" not in out, out
+    assert re.search(r"trajectory accepted: 3 points for 3 joints", out), out
+    assert out.count("Set parameter successful") == 2, out
+    assert "refused by the controller: trajectory rejected, current motion continues: " \
+           "unknown joint names ['lbr_iiwa_joint_9']" in out, out
+    assert "target pose accepted" in out, out
+    table = [line for line in r.stdout.splitlines() if line.startswith("| ")][1:]
+    laws = [row.split("|")[1].strip() for row in table]
+    assert laws[-2:] == ["pd_plus", "task_inverse_dynamics"], r.stdout
+    assert (tmp_path / "run1_report" / "torque.png").is_file()
+    assert not os.path.exists(root / "run1")

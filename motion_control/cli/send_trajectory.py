@@ -32,6 +32,7 @@ from motion_control.core.task_trajectory import TaskPoint, validate_task_points
 from motion_control.core.trajectory import Point, validate
 
 CONTROLLER = "motion_controller"  # relative: resolved in the node's namespace
+READY_RETRY = 0.5  # s between sends refused because the controller had no state yet
 SETTLE = 0.3  # s of spinning after the match, so both ends have matched (see wait_for_controller)
 
 
@@ -223,7 +224,7 @@ def send(node, spin_once, msg, suffix: str, controller: str = CONTROLLER, wait: 
     status_sub = node.create_subscription(DiagnosticStatus, status_topic, answers.append,
                                           STATUS_QOS)
     try:
-        end = time.monotonic() + wait
+        wait_end = end = time.monotonic() + wait
         while not controller_matched(node, pub, status_sub, topic, status_topic):
             if time.monotonic() > end:
                 raise NoAnswerError(
@@ -235,22 +236,37 @@ def send(node, spin_once, msg, suffix: str, controller: str = CONTROLLER, wait: 
         end = time.monotonic() + SETTLE
         while time.monotonic() < end:
             spin_once(0.05)
-        answers.clear()
         key = digest(msg)
-        pub.publish(msg)
-        end = time.monotonic() + answer_timeout
         while True:
-            for a in answers:
-                if a.name == topic and any(kv.key == "digest" and kv.value == key
-                                           for kv in a.values):
-                    return a
-            if time.monotonic() > end:
-                raise NoAnswerError(f"published on {topic}, but the controller did not "
-                                    f"answer within {answer_timeout:g} s")
-            spin_once(0.05)
+            answer = _publish_and_wait(pub, msg, key, answers, spin_once, answer_timeout)
+            values = {kv.key: kv.value for kv in answer.values}
+            # refused only because the controller has no state yet (it just started): resend
+            # while --wait lasts, as a user would
+            if values.get("ready") != "false" or time.monotonic() + READY_RETRY > wait_end:
+                return answer
+            end = time.monotonic() + READY_RETRY
+            while time.monotonic() < end:
+                spin_once(0.05)
     finally:
         node.destroy_subscription(status_sub)
         node.destroy_publisher(pub)
+
+
+def _publish_and_wait(pub, msg, key: str, answers: list, spin_once, timeout: float):
+    """Publish once; the controller's answer naming ``key`` (NoAnswerError after
+    ``timeout`` s)."""
+    answers.clear()
+    pub.publish(msg)
+    end = time.monotonic() + timeout
+    while True:
+        for a in answers:
+            if a.name == pub.topic_name and any(kv.key == "digest" and kv.value == key
+                                                for kv in a.values):
+                return a
+        if time.monotonic() > end:
+            raise NoAnswerError(f"published on {pub.topic_name}, but the controller did not "
+                                f"answer within {timeout:g} s")
+        spin_once(0.05)
 
 
 if __name__ == "__main__":

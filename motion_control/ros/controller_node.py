@@ -148,7 +148,9 @@ class ControllerNode(Node):
             name=self.resolve_topic_name(topic), hardware_id=self.model.name,
             message=self.core.outcome,
             values=[KeyValue(key="digest", value=digest(msg)),
-                    KeyValue(key="law", value=self.core.law.name)])
+                    KeyValue(key="law", value=self.core.law.name),
+                    # false: refused only because no state has come yet (worth resending)
+                    KeyValue(key="ready", value=str(self.core.reference is not None).lower())])
         self._status_pub.publish(status)
 
     def _on_trajectory(self, msg: JointTrajectory) -> None:

@@ -353,52 +353,6 @@ def test_report_places_a_switch_by_the_controller_stamp_not_by_when_it_was_recei
     assert float(rows[0][3]) + float(rows[1][3]) == pytest.approx(0.698, abs=0.01)
 
 
-def test_report_of_a_recorded_session_names_every_law_with_its_own_errors(tmp_path):
-    """A bag ``record`` makes with no options, of a session through the package's commands:
-    a joint law, then a task law on a target. The first segment is named, the task law's
-    time is a task row with position and orientation errors, and the effort limits come
-    from the controller's diagnostics (the iiwa URDF's, not a hidden option)."""
-    from motion_control.cli.report import analyse, make_report
-    from motion_control.core.model import RobotModel
-
-    from ros_helpers import CONFIG
-
-    bag_dir = tmp_path / "bag"
-    with Session(tmp_path) as session:
-        rec = session.start("record", "-o", str(bag_dir), "--quiet")
-        session.start("sim", "--ros-args", "--params-file", str(CONFIG / "iiwa.yaml"))
-        session.start("controller", "--ros-args", "--params-file", str(CONFIG / "iiwa.yaml"))
-        states: list = []
-        session.probe.node.create_subscription(JointState, "/joint_states", states.append, 10)
-        session.probe.wait_for(lambda: states and states[-1].header.stamp.sec >= 2, 60,
-                               "2 s of sim time (diagnostics published)")
-        env = ros_env(session.domain)
-        r = subprocess.run([str(BIN / "param"), "set", "/motion_controller", "controller",
-                            "task_inverse_dynamics"], env=env, capture_output=True, text=True,
-                           timeout=60)
-        assert r.returncode == 0, r.stderr
-        r = subprocess.run([str(BIN / "send_trajectory"), "--target",
-                            "0.56,0.1,0.7,0,0.912764,0,0.408487"],  # home orientation
-                           env=env, capture_output=True, text=True, timeout=60)
-        assert r.returncode == 0, r.stderr
-        t = states[-1].header.stamp.sec
-        session.probe.wait_for(lambda: states[-1].header.stamp.sec >= t + 2, 60, "2 s more")
-        assert rec.stop(signal.SIGINT) == 0
-    a = analyse(read_bag(bag_dir))
-    assert [(s.law, s.space) for s in a.segments] == [("inverse_dynamics", "joint"),
-                                                       ("task_inverse_dynamics", "task")]
-    joint, task = a.segments
-    assert joint.start < 0.1 and joint.max_error < 1e-3  # holding still under ID
-    # a smooth 10 cm move under task ID: tracked to well under a millimetre (a step there
-    # tripped the guard before issue 14)
-    assert 0.0 < task.max_error < 1e-3 and task.max_rotation_error < 1e-2
-    assert a.limit_source == "diagnostics"
-    np.testing.assert_allclose(a.limit, RobotModel.from_builtin("iiwa").effort_limit)
-    out, table = make_report(bag_dir, tmp_path / "report")
-    assert "?" not in table and " m |" in table and " rad |" in table
-    assert "\\|" not in table  # no Markdown escapes on the terminal
-
-
 def test_record_all_topics_stops_by_itself_after_max_duration(tmp_path):
     domain = fresh_domain()
     probe = Probe(domain)

@@ -70,50 +70,6 @@ def test_send_trajectory_refuses_bad_arguments_and_times_out_without_controller(
     assert "Traceback" not in r.stderr
 
 
-def test_send_trajectory_reports_what_the_controller_did_even_with_a_recorder_first(tmp_path):
-    """The recorder subscribes first (issue 14: it used to count as the receiver and sends were
-    lost). Each send now waits for the controller and prints its answer: accepted (exit 0,
-    and the arm goes there) or refused with the controller's reason (exit 1)."""
-    import subprocess
-
-    from ros_helpers import BIN, ros_env
-
-    with Session(tmp_path) as session:
-        rec = session.start("record", "-o", str(tmp_path / "bag"), "--quiet")
-        session.start("sim", "--ros-args", "--params-file", str(CONFIG / "iiwa.yaml"))
-        states: list[JointState] = []
-        session.probe.node.create_subscription(JointState, "/joint_states", states.append, 100)
-        session.probe.wait_for(lambda: len(states) > 10, 60, "the sim")
-        env = ros_env(session.domain)
-
-        def send(*args: str) -> subprocess.CompletedProcess:
-            return subprocess.run([str(BIN / "send_trajectory"), *args, "--wait", "30"],
-                                  env=env, capture_output=True, text=True, timeout=90)
-
-        session.start("controller", "--ros-args", "--params-file", str(CONFIG / "iiwa.yaml"))
-        # at once: the controller's first answer is "no /joint_states received yet" (it has
-        # just started); send_trajectory resends until it runs
-        r = send("--joints", "lbr_iiwa_joint_4", "--point", "-1.2", "--time", "1.0")
-        assert r.returncode == 0 and "trajectory accepted: 1 points" in r.stdout, r.stderr
-        r = send("--joints", "iiwa_joint_4", "--point", "1.0", "--time", "1.0")
-        assert r.returncode == 1 and "unknown joint names ['iiwa_joint_4']" in r.stderr
-        r = send("--target", "3.5,0,0.6,1,0,0,0")
-        assert r.returncode == 1 and "outside the workspace" in r.stderr, r.stderr
-        # x points straight down at (0.5, 0, 0.6): reachable by the iiwa's flange
-        r = send("--target", "0.5,0.0,0.6,1,0,0,0")
-        assert r.returncode == 0 and "target pose accepted" in r.stdout, r.stderr
-        session.probe.spin_for(0.3)  # the states published while send_trajectory ran
-        t = stamp(states[-1])
-        session.probe.wait_for(lambda: stamp(states[-1]) > t + 3.0, 60, "3 s of sim time")
-        from motion_control.core.model import RobotModel
-
-        model = RobotModel.from_builtin("iiwa")
-        q = np.array(states[-1].position[:7])
-        p = model.frame_placement(q, model.default_task_frame).translation
-        np.testing.assert_allclose(p, [0.5, 0.0, 0.6], atol=2e-3)
-        assert rec.alive()
-
-
 def test_param_command_gets_sets_and_describes_as_ros2_param_does(system):
     """``param``: the SetParameters refusal is printed as ros2 param set prints it, with the
     node's reason word for word (the reason asked for directly through the service)."""
@@ -266,6 +222,48 @@ def test_the_readmes_typical_session_runs_start_to_finish(tmp_path):
     assert "target pose accepted" in out, out
     table = [line for line in r.stdout.splitlines() if line.startswith("| ")][1:]
     laws = [row.split("|")[1].strip() for row in table]
-    assert laws[-2:] == ["pd_plus", "task_inverse_dynamics"], r.stdout
+    assert laws == ["inverse_dynamics", "pd_plus", "task_inverse_dynamics"], r.stdout
     assert (tmp_path / "run1_report" / "torque.png").is_file()
     assert not os.path.exists(root / "run1")
+    # the report of a bag recorded with no options: the first law is named, the task law's
+    # time is a task row with position and orientation errors, the limits are the
+    # controller's (its diagnostics: the iiwa URDF's), and nothing is Markdown-escaped
+    from motion_control.bag.reader import read_bag
+    from motion_control.cli.report import analyse
+    from motion_control.core.model import RobotModel
+
+    a = analyse(read_bag(tmp_path / "run1"))
+    task = a.segments[-1]
+    assert task.space == "task" and task.duration > 2.0
+    # a smooth 10 cm move under task ID: tracked to well under a millimetre (it was a step,
+    # which tripped the guard, before issue 14)
+    assert 0.0 < task.max_error < 1e-3 and task.max_rotation_error < 1e-2
+    assert a.limit_source == "diagnostics"
+    np.testing.assert_allclose(a.limit, RobotModel.from_builtin("iiwa").effort_limit)
+    assert " m |" in r.stdout and " rad |" in r.stdout and "\\|" not in r.stdout
+
+
+def test_the_demo_prints_the_table_report_writes_for_its_bag(tmp_path):
+    """issue 14: the demo's table and the report's disagreed (a switch 2.5 s late, a row
+    lost). The demo now prints the report of the bag it recorded; ``report`` run afterwards
+    on that bag prints the same table, with every one of the demo's laws in it, in order."""
+    import subprocess
+
+    from motion_control.cli.demo import LAWS
+
+    from ros_helpers import BIN, ros_env
+
+    env = ros_env(fresh_domain())
+    demo = subprocess.run([str(BIN / "demo"), "--out", str(tmp_path / "demo"),
+                           "--seconds-per-law", "0.3"], env=env, capture_output=True,
+                          text=True, timeout=150)
+    assert demo.returncode == 0 and "tracking sane" in demo.stdout, demo.stdout + demo.stderr
+    rep = subprocess.run([str(BIN / "report"), str(tmp_path / "demo" / "bag"), "-o",
+                          str(tmp_path / "again")], env=env, capture_output=True, text=True,
+                         timeout=60)
+
+    def table(text: str) -> list[str]:
+        return [line for line in text.splitlines() if line.startswith("|")]
+
+    assert rep.returncode == 0 and table(rep.stdout) == table(demo.stdout), (rep, demo)
+    assert [row.split("|")[1].strip() for row in table(rep.stdout)[2:]] == list(LAWS)

@@ -252,7 +252,7 @@ def test_method1_under_joint_laws_through_ros(task_system):
         s.probe.spin_for(0.3)
         if "target pose accepted" in ctl.output():
             break
-    assert "(Method 1: q_d = " in ctl.output()
+    assert "(Method 1: to q_d = " in ctl.output()
     s.wait_sim_time(s.sim_time() + 3.0)
     T = pybullet_pose(s.q())
     assert np.linalg.norm(T[:3, 3] - target[:3, 3]) < 1e-3

@@ -227,3 +227,41 @@ def test_every_executable_stops_cleanly_mid_run_on_sigterm_and_the_demo_on_both(
                 assert mark not in after, f"{p.name} printed {mark!r} on {sig!r}:\n{after}"
             assert code == (130 if p.name == "demo" else 0), f"{p.name}: {code}\n{after}"
         session.procs.clear()  # stopped and checked above
+
+
+def _loaded(pid: int, library: str) -> bool:
+    try:
+        with open(f"/proc/{pid}/maps") as f:
+            return library in f.read()
+    except OSError:
+        return False
+
+
+@pytest.mark.parametrize(("exe", "library"), [
+    ("controller", "_multiarray_umath"), ("controller", "pinocchio_pywrap"),
+    ("controller", "_rclpy_pybind11"), ("sim", "_multiarray_umath"), ("sim", "pybullet"),
+    ("record", "_rclpy_pybind11")])
+def test_ctrl_c_while_an_executable_is_still_importing_prints_no_traceback(exe, library):
+    """SIGINT that lands while Python imports numpy, Pinocchio, pybullet or rclpy (seen in the
+    process's memory map: mid-import, whatever the machine's speed) printed a
+    KeyboardInterrupt traceback, or numpy's ImportError: now a quiet exit, 130 (or 0 if the
+    node was already up)."""
+    import subprocess
+    import time
+
+    from ros_helpers import BIN, fresh_domain, ros_env
+
+    p = subprocess.Popen([str(BIN / exe)], env=ros_env(fresh_domain()),
+                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        end = time.monotonic() + 30
+        while not _loaded(p.pid, library) and p.poll() is None and time.monotonic() < end:
+            time.sleep(0.002)
+        assert _loaded(p.pid, library), f"{exe} never loaded {library}"
+        p.send_signal(signal.SIGINT)
+        out, _ = p.communicate(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.communicate(timeout=10)
+    assert "Traceback" not in out and p.returncode in (0, 130), (exe, p.returncode, out)

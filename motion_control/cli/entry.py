@@ -1,0 +1,64 @@
+"""The console scripts' entry points: Ctrl-C while Python is still importing rclpy, Pinocchio
+and pybullet (about a second) ends the program quietly (exit 130) instead of printing a
+traceback (a KeyboardInterrupt inside numpy's C import even surfaces as an ImportError); once
+a node runs, its own SIGINT/SIGTERM handling takes over. This module imports nothing heavy."""
+
+from __future__ import annotations
+
+import importlib
+import signal
+
+
+def _run(module: str) -> int:
+    interrupted: list[int] = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: interrupted.append(signum))
+    try:
+        main = importlib.import_module(module).main  # Ctrl-C now only sets the flag
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if interrupted:
+        return 130
+    try:
+        return main()
+    except KeyboardInterrupt:  # before the program's own handlers are in place
+        return 130
+
+
+def controller() -> int:
+    return _run("motion_control.ros.controller_node")
+
+
+def sim() -> int:
+    return _run("sim_bridge.node")
+
+
+def sim_and_controller() -> int:
+    return _run("motion_control.cli.sim_and_controller")
+
+
+def send_trajectory() -> int:
+    return _run("motion_control.cli.send_trajectory")
+
+
+def task_to_joint() -> int:
+    return _run("motion_control.cli.task_to_joint")
+
+
+def record() -> int:
+    return _run("motion_control.cli.record")
+
+
+def replay() -> int:
+    return _run("motion_control.cli.replay")
+
+
+def report() -> int:
+    return _run("motion_control.cli.report")
+
+
+def param() -> int:
+    return _run("motion_control.cli.param")
+
+
+def demo() -> int:
+    return _run("motion_control.cli.demo")

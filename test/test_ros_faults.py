@@ -188,12 +188,12 @@ def test_watchdog_gravity_hold_commands_g_of_the_last_state(system):
 
 
 # --------------------------------------------------------------------------- clean stops
-def test_every_executable_stops_cleanly_mid_run_on_sigterm_and_the_demo_on_both(tmp_path):
+def test_every_executable_stops_cleanly_mid_run_on_sigterm_and_the_demo_on_ctrl_c(tmp_path):
     """issue 14: each long-running executable, stopped with SIGTERM while it works (the loop
     closed, a bag being written, a replay publishing; SIGINT is what every Session's exit
-    sends them), and the demo on SIGINT and on SIGTERM while its motion runs: exit 0 (the
-    demo: 130, an interrupted run) and nothing after the signal but INFO — no traceback,
-    FATAL, ERROR or WARN (the EventsExecutor's "Error occurred at: ... publish" was a WARN)."""
+    sends them), and the demo on SIGINT while its motion runs (its SIGTERM takes the same
+    StopSignals path): exit 0 (the demo: 130, an interrupted run) and nothing after the
+    signal but INFO — no traceback, FATAL, ERROR or WARN (the EventsExecutor's "Error occurred at: ... publish" was a WARN)."""
     from ros_helpers import CONFIG, UNCLEAN, Proc, Session, fresh_domain
 
     golden = sorted(p for p in (CONFIG.parent / "test" / "data").iterdir()
@@ -209,9 +209,9 @@ def test_every_executable_stops_cleanly_mid_run_on_sigterm_and_the_demo_on_both(
         states: list = []
         session.probe.node.create_subscription(JointState, "/joint_states", states.append, 10)
         both = Proc("sim_and_controller", list(params), fresh_domain(), tmp_path)
-        demos = {sig: Proc("demo", ["--out", str(tmp_path / f"demo{int(sig)}"),
-                                    "--seconds-per-law", "5"], fresh_domain(), tmp_path)
-                 for sig in (signal.SIGINT, signal.SIGTERM)}
+        demos = {signal.SIGINT: Proc("demo", ["--out", str(tmp_path / "demo"),
+                                              "--seconds-per-law", "5"], fresh_domain(),
+                                     tmp_path)}
         session.probe.wait_for(lambda: states and stamp(states[-1]) > 1.0, 60, "1 s of sim")
         session.probe.wait_for(lambda: all("trajectory sent" in d.output()
                                            for d in demos.values()), 90, "the demos' motion")

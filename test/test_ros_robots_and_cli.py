@@ -23,7 +23,7 @@ pytestmark = pytest.mark.timeout(180)
 
 
 # --------------------------------------------------------------------------- send_trajectory
-def test_send_trajectory_from_a_yaml_file_moves_only_its_joints(system):
+def test_send_trajectory_from_a_yaml_file_moves_only_its_joints_and_param_sets_the_law(system):
     import subprocess
 
     from ros_helpers import BIN, ros_env
@@ -40,6 +40,7 @@ def test_send_trajectory_from_a_yaml_file_moves_only_its_joints(system):
     q = system.q()
     np.testing.assert_allclose(q[[1, 3, 5]], [0.5, -1.0, 0.8], atol=2e-3)  # the file's last point
     np.testing.assert_allclose(q[[0, 2, 4, 6]], Q0[[0, 2, 4, 6]], atol=2e-3)  # others held
+    _param_command_gets_sets_and_describes_as_ros2_param_does(system)  # the same system
 
 
 def test_send_trajectory_refuses_bad_arguments_and_times_out_without_controller(tmp_path):
@@ -70,7 +71,7 @@ def test_send_trajectory_refuses_bad_arguments_and_times_out_without_controller(
     assert "Traceback" not in r.stderr
 
 
-def test_param_command_gets_sets_and_describes_as_ros2_param_does(system):
+def _param_command_gets_sets_and_describes_as_ros2_param_does(system) -> None:
     """``param``: the SetParameters refusal is printed as ros2 param set prints it, with the
     node's reason word for word (the reason asked for directly through the service)."""
     import subprocess
@@ -235,9 +236,13 @@ def test_the_readmes_typical_session_runs_start_to_finish(tmp_path):
     a = analyse(read_bag(tmp_path / "run1"))
     task = a.segments[-1]
     assert task.space == "task" and task.duration > 2.0
-    # a smooth 10 cm move under task ID: tracked to well under a millimetre (it was a step,
-    # which tripped the guard, before issue 14)
-    assert 0.0 < task.max_error < 1e-3 and task.max_rotation_error < 1e-2
+    # the switch lands while the file's trajectory still moves the arm (a transient of some
+    # mm while the task law stops it); then the smooth move to the target (a step, which
+    # tripped the guard, before issue 14) ends on it to well under a millimetre
+    assert 0.0 < task.max_error < 0.05
+    last = a.task_err.t > a.task_err.t[-1] - 0.5
+    assert np.linalg.norm(a.task_err.x[last, :3], axis=1).max() < 1e-3
+    assert np.linalg.norm(a.task_err.x[last, 3:], axis=1).max() < 1e-2
     assert a.limit_source == "diagnostics"
     np.testing.assert_allclose(a.limit, RobotModel.from_builtin("iiwa").effort_limit)
     assert " m |" in r.stdout and " rad |" in r.stdout and "\\|" not in r.stdout

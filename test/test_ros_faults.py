@@ -193,7 +193,8 @@ def test_every_executable_stops_cleanly_mid_run_on_sigterm_and_the_demo_on_ctrl_
     closed, a bag being written, a replay publishing; SIGINT is what every Session's exit
     sends them), and the demo on SIGINT while its motion runs (its SIGTERM takes the same
     StopSignals path): exit 0 (the demo: 130, an interrupted run) and nothing after the
-    signal but INFO — no traceback, FATAL, ERROR or WARN (the EventsExecutor's "Error occurred at: ... publish" was a WARN)."""
+    signal but INFO — no traceback, FATAL, ERROR or WARN (the EventsExecutor's "Error
+    occurred at: ... publish" was a WARN)."""
     from ros_helpers import CONFIG, UNCLEAN, Proc, Session, fresh_domain
 
     golden = sorted(p for p in (CONFIG.parent / "test" / "data").iterdir()

@@ -55,6 +55,7 @@ class Window:
     max_error: float  # joint laws: max |e| over the window (rad, tracking a 1 s move);
     # task laws: |e_p| at the end of the window (m, settled on the step to a new target)
     missed: int  # the sim's cumulative missed periods (realtime)
+    guard_trips: int = 0  # the controller's cumulative divergence-guard trips
 
 
 @dataclass
@@ -100,11 +101,22 @@ class Result:
             first, last = self.missed_rates()
             if last > 2 * first + 5:  # per second; noise allowance on a shared 2-core box
                 bad.append(f"missed deadlines rose from {first:.1f}/s to {last:.1f}/s")
-        for law, e in self.max_errors().items():
-            limit = ERROR_LIMIT[law in TASK_LAWS]
-            if not np.isfinite(e) or e > limit:
-                bad.append(f"{law}: tracking error {e:.3g} > {limit}")
+        for i, w in enumerate(self.windows):
+            limit = ERROR_LIMIT[w.law in TASK_LAWS]
+            if np.isfinite(w.max_error) and w.max_error <= limit:
+                continue
+            if realtime and not timing and self.caught(i):
+                continue  # the machine did not keep up, and the guard held the arm: safe
+            bad.append(f"{w.law}: tracking error {w.max_error:.3g} > {limit} at t = "
+                       f"{w.t:.0f} s" + (" (the guard did not trip)" if realtime else ""))
         return bad
+
+    def caught(self, i: int) -> bool:
+        """The divergence guard tripped between window i − 1 and window i + 2 (the
+        controller's /diagnostics, at 1 Hz, report it up to a second late)."""
+        before = self.windows[max(i - 1, 0)].guard_trips
+        after = self.windows[min(i + 2, len(self.windows) - 1)].guard_trips
+        return after > before
 
 
 def run(sim_seconds: float, realtime: bool, seed: int = 1, log_dir: Path | None = None,
@@ -146,7 +158,8 @@ def run(sim_seconds: float, realtime: bool, seed: int = 1, log_dir: Path | None 
     T0 = model.frame_placement(Q0, FRAME)
     # joint error: max over the window; task error: the latest (settled) value. Kept apart:
     # after a switch, queued messages of the other space can still arrive.
-    state = {"t": -1.0, "q": Q0.copy(), "joint_err": 0.0, "task_err": 0.0, "missed": 0}
+    state = {"t": -1.0, "q": Q0.copy(), "joint_err": 0.0, "task_err": 0.0, "missed": 0,
+             "guard_trips": 0}
 
     def on_state(m):
         state["t"] = stamp_to_sec(m.header.stamp)
@@ -168,6 +181,9 @@ def run(sim_seconds: float, realtime: bool, seed: int = 1, log_dir: Path | None 
                 state["missed"] = int(kv.get("missed_periods", state["missed"]))
                 if realtime:  # no 1 kHz /joint_states subscription in realtime
                     state["t"] = float(kv.get("sim_time", state["t"]))
+            elif "control loop" in st.name:
+                kv = {k.key: k.value for k in st.values}
+                state["guard_trips"] = int(kv.get("guard_trips", state["guard_trips"]))
 
     if not realtime:  # lockstep: sim time is the clock of the run
         node.create_subscription(JointState, "/joint_states", on_state, 10)
@@ -231,7 +247,8 @@ def run(sim_seconds: float, realtime: bool, seed: int = 1, log_dir: Path | None 
                 err = state["task_err"] if law in TASK_LAWS else state["joint_err"]
                 result.windows.append(Window(elapsed, (rss_kib(procs[0].pid),
                                                        rss_kib(procs[1].pid)),
-                                             law, err, state["missed"]))
+                                             law, err, state["missed"],
+                                             state["guard_trips"]))
                 if not quiet and round(next_window) % 30 == 0:
                     w = result.windows[-1]
                     print(f"t={elapsed:6.1f} s  rss sim {w.rss[0]} KiB ctl {w.rss[1]} KiB  "

@@ -24,10 +24,17 @@ _spec.loader.exec_module(soak)
 
 @pytest.mark.parametrize(("seconds", "realtime"), [(20.0, False), (10.0, True)])
 def test_short_soak_keeps_memory_flat_and_every_law_bounded(tmp_path, seconds, realtime):
+    """Lockstep: every window's error within its bound. Realtime: the same, except where the
+    machine did not keep up and the loop diverged: there the divergence guard must have held
+    the arm (a window beyond the bound with no guard trip fails). On this 2-core class the
+    controller's reply missed 20-40 % of the 1 kHz periods on some days (issue 12), and
+    pd_plus then diverged on joint 3 until the guard's safe hold; whether that happens is a
+    wall-clock matter, the guard catching it is not."""
     result = soak.run(seconds, realtime, log_dir=tmp_path, quiet=True)
     assert result.alive
     assert result.switches >= int(seconds // 5) and result.trajectories >= int(seconds) - 1
     assert len(result.max_errors()) >= 2  # more than one law ran
     assert not result.failures(realtime, timing=False), (result.failures(realtime, timing=False),
-                                           [(w.t, w.rss, w.law, w.max_error, w.missed)
+                                           [(w.t, w.rss, w.law, w.max_error, w.missed,
+                                             w.guard_trips)
                                             for w in result.windows])

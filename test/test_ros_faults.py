@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import signal
+import time
 
 import numpy as np
 import pytest
@@ -203,27 +204,39 @@ def test_every_executable_stops_cleanly_mid_run_on_sigterm_and_the_demo_on_ctrl_
     with Session(tmp_path) as session:
         procs = [session.start("sim", *params), session.start("controller", *params),
                  session.start("record", "-o", str(tmp_path / "bag"), "--quiet"),
+                 # the bag's trajectory, again and again, on a topic of its own (the loop is
+                 # not disturbed, and the controller never refuses it with a WARN)
                  session.start("replay", str(golden), "--loop", "--topics",
-                               "/motion_controller/joint_trajectory")]
+                               "/motion_controller/joint_trajectory", "--ros-args", "-r",
+                               "/motion_controller/joint_trajectory:=/replayed_trajectory")]
         from sensor_msgs.msg import JointState
 
         states: list = []
         session.probe.node.create_subscription(JointState, "/joint_states", states.append, 10)
+        session.probe.wait_for(lambda: states and stamp(states[-1]) > 1.0, 60, "1 s of sim")
         both = Proc("sim_and_controller", list(params), fresh_domain(), tmp_path)
         demos = {signal.SIGINT: Proc("demo", ["--out", str(tmp_path / "demo"),
                                               "--seconds-per-law", "5"], fresh_domain(),
                                      tmp_path)}
-        session.probe.wait_for(lambda: states and stamp(states[-1]) > 1.0, 60, "1 s of sim")
         session.probe.wait_for(lambda: all("trajectory sent" in d.output()
                                            for d in demos.values()), 90, "the demos' motion")
         session.probe.wait_for(lambda: "first state" in both.output(), 60,
                                "sim_and_controller running")
         stops = [(p, signal.SIGTERM) for p in [*procs, both]] + \
             [(d, sig) for sig, d in demos.items()]
+        # all at once, as Ctrl-C in a terminal running them would: no node outlives the one
+        # it depends on long enough to warn about it (a timing race, not a stop's output);
+        # then the same signal again, as an impatient user sends it: still a clean exit
+        before = {p: len(p.output()) for p, _ in stops}
         for p, sig in stops:
-            before = len(p.output())
-            code = p.stop(sig)
-            after = p.output()[before:]
+            p.popen.send_signal(sig)
+        time.sleep(0.05)
+        for p, sig in stops:
+            if p.alive():
+                p.popen.send_signal(sig)
+        for p, sig in stops:
+            code = p.stop(sig, timeout=20)  # the demo stops its own three children first
+            after = p.output()[before[p]:]
             for mark in (*UNCLEAN, "[WARN]", "[ERROR]"):
                 assert mark not in after, f"{p.name} printed {mark!r} on {sig!r}:\n{after}"
             assert code == (130 if p.name == "demo" else 0), f"{p.name}: {code}\n{after}"

@@ -92,22 +92,40 @@ class Demo:
         return self.params.call_async(req)
 
 
-def spin_until(executor, predicate, timeout: float, what: str, stop=None) -> None:
+def _spin_once(executor, timeout: float, stop) -> None:
+    """One spin; KeyboardInterrupt once ``stop`` (a StopSignals) saw SIGINT or SIGTERM."""
+    if stop.requested:
+        raise KeyboardInterrupt
+    executor.spin_once(timeout_sec=timeout)
+
+
+def spin_until(executor, predicate, timeout: float, what: str, stop) -> None:
     """Spin until ``predicate()``; TimeoutError after ``timeout`` s, KeyboardInterrupt once
     ``stop`` (a StopSignals) saw SIGINT or SIGTERM."""
     end = time.monotonic() + timeout
     while not predicate():
-        if stop is not None and stop.requested:
+        if stop.requested:
             raise KeyboardInterrupt
         if time.monotonic() > end:
             raise TimeoutError(f"timed out after {timeout:.0f} s waiting for {what}")
         executor.spin_once(timeout_sec=0.05)
 
 
+def _die_with_parent() -> None:
+    """In the child before exec: SIGTERM when the demo dies, even by SIGKILL (Linux
+    prctl(PR_SET_PDEATHSIG)), so no sim or controller outlives it."""
+    import contextlib
+    import ctypes
+
+    with contextlib.suppress(OSError, AttributeError):  # not Linux: children may outlive it
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+
+
 def start(module: str, args: list[str], log: Path) -> subprocess.Popen:
     fh = open(log, "w")  # noqa: SIM115 - the child owns it
     return subprocess.Popen([sys.executable, "-m", module, "--ros-args", *args],
                             stdout=fh, stderr=subprocess.STDOUT, start_new_session=True,
+                            preexec_fn=_die_with_parent,
                             env={**os.environ, "PYTHONUNBUFFERED": "1"})
 
 
@@ -163,7 +181,7 @@ def _run_ros(args, signals) -> int:
         # no --custom-data: the report finds the laws and limits in what the controller sent
         [sys.executable, "-m", "motion_control.cli.record", "-o", str(bag_dir), "--quiet"],
         stdout=fh, stderr=subprocess.STDOUT, start_new_session=True,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"}))
+        preexec_fn=_die_with_parent, env={**os.environ, "PYTHONUNBUFFERED": "1"}))
     from rclpy.signals import SignalHandlerOptions
 
     rclpy.init(args=["demo"], signal_handler_options=SignalHandlerOptions.NO)
@@ -183,7 +201,7 @@ def _run_ros(args, signals) -> int:
         t0 = demo.sim_time()
         # longer than the schedule: a law whose switch is answered late still gets its time
         try:
-            answer = send(node, lambda t: executor.spin_once(timeout_sec=t), JointTrajectory(
+            answer = send(node, lambda t: _spin_once(executor, t, signals), JointTrajectory(
                 joint_names=JOINTS, points=motion_points(2 * duration + 0.5)),
                 "joint_trajectory", wait=20)
         except NoAnswerError as exc:
@@ -205,7 +223,7 @@ def _run_ros(args, signals) -> int:
             start_t = demo.sim_time()
             end_t = start_t + args.seconds_per_law
             spin_until(executor, lambda e=end_t: demo.sim_time() >= e, 120,
-                       f"sim time {end_t:.2f} s")
+                       f"sim time {end_t:.2f} s", signals)
             print(f"  [{k + 1}/{len(LAWS)}] {law} from sim t = {start_t:.3f} s", flush=True)
             demo.errors = demo.errors[-10:]
     except (TimeoutError, RuntimeError) as exc:

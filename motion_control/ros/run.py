@@ -91,6 +91,12 @@ class StopSignals:
         self.requested = True
 
     def __exit__(self, *exc) -> None:
+        if self.requested:  # on the way out: a second Ctrl-C must not interrupt the shutdown
+            # ignored, not our handler: Python's finalisation resets its own handlers to the
+            # default, and a SIGTERM then killed the exiting process (-15)
+            for sig in self._previous:
+                signal.signal(sig, signal.SIG_IGN)
+            return
         for sig, handler in self._previous.items():
             signal.signal(sig, handler)
 

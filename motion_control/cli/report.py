@@ -71,10 +71,11 @@ def _diagnostic_values(bag: Bag) -> list[dict[str, str]]:
             if "control loop" in st.name]
 
 
-def effort_limits(bag: Bag, names: list[str]) -> tuple[np.ndarray | None, str]:
+def effort_limits(bag: Bag, names: list[str], diag: list[dict[str, str]] | None = None
+                  ) -> tuple[np.ndarray | None, str]:
     """(limits (n,) in ``names`` order, where they came from): the controller's diagnostics,
     else the bag's custom_data, else the built-in robot with these joints; (None, why)."""
-    for kv in _diagnostic_values(bag):
+    for kv in _diagnostic_values(bag) if diag is None else diag:
         if "effort_limit" in kv and kv.get("joints", "").split(",") == names:
             return np.array([float(x) for x in kv["effort_limit"].split(",")]), "diagnostics"
     if "effort_limit" in bag.custom_data:
@@ -195,7 +196,7 @@ def analyse(bag: Bag) -> Analysis:
     if not len(t_cmd) and refs:  # no commands recorded: τ from ~/reference's effort
         t_cmd, tau = ref.t, _columns(refs, names, "effort").x
         wall = np.array([r.publish_time for r, _ in refs], dtype=np.int64)
-    limit, source = effort_limits(bag, names)
+    limit, source = effort_limits(bag, names, diag)  # /diagnostics decoded once
     saturated = (np.any(np.abs(tau) >= limit - 1e-9 * np.maximum(limit, 1.0), axis=1)
                  if limit is not None and len(tau) else np.zeros(len(t_cmd), dtype=bool))
     groups: list[list[tuple]] = []

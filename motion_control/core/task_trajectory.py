@@ -29,6 +29,7 @@ from motion_control.core.trajectory import (
     future_knots,
     knot_velocities,
     quintic,
+    quintic_rows,
 )
 
 UNIT_TOLERANCE = 1e-3  # |‖q‖ − 1| accepted (and normalised) in an orientation quaternion
@@ -159,10 +160,7 @@ class TaskTrajectory:
             return self.start, self._zero, self._zero
         k = max(bisect.bisect_right(self._knots, t) - 1, 0)
         s = max(t - self._knots[k], 0.0)
-        c = self.coeffs[k]
-        x = c[0] + s * (c[1] + s * (c[2] + s * (c[3] + s * (c[4] + s * c[5]))))
-        dx = c[1] + s * (2 * c[2] + s * (3 * c[3] + s * (4 * c[4] + s * 5 * c[5])))
-        ddx = 2 * c[2] + s * (6 * c[3] + s * (12 * c[4] + s * 20 * c[5]))
+        x, dx, ddx = quintic_rows(self.coeffs[k], s)
         r, dr, ddr = x[3:], dx[3:], ddx[3:]
         Jr = pin.Jexp3(r)
         R = self.rotations[k].dot(pin.exp3(r))

@@ -83,7 +83,7 @@ def lockstep(seconds: float, executor: str, extra: list[str],
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
               for mod in ("sim_bridge.node", "motion_control.ros.controller_node")]
     ctx = rclpy.context.Context()
-    rclpy.init(context=ctx, domain_id=int(e["ROS_DOMAIN_ID"]))
+    rclpy.init(args=[], context=ctx, domain_id=int(e["ROS_DOMAIN_ID"]))
     node = rclpy.create_node("bench", context=ctx)
     ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
     ex.add_node(node)

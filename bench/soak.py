@@ -64,6 +64,8 @@ class Result:
     switches: int = 0
     trajectories: int = 0
     alive: bool = True
+    parameter_ms_max: float = float("nan")  # the longest a law switch held the controller
+    steps: int = 0  # states the controller answered
 
     def rss_growth(self) -> tuple[float, float]:
         """(sim, controller) RSS growth from the first window after warm-up to the last,
@@ -141,10 +143,9 @@ def run(sim_seconds: float, realtime: bool, seed: int = 1, log_dir: Path | None 
            "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "PYTHONUNBUFFERED": "1"}
     mode = "realtime" if realtime else "lockstep"
     procs = []
-    # ~/reference and ~/error at 100 Hz (monitor_every): the soak watches, it must not load
-    # the 1 kHz loop it measures
+    # the monitor topics at their default rate (monitor_every 10: 100 Hz)
     for mod, extra in (("sim_bridge.node", ["-p", f"mode:={mode}"]),
-                       ("motion_control.ros.controller_node", ["-p", "monitor_every:=10"])):
+                       ("motion_control.ros.controller_node", [])):
         out = (open(log_dir / f"{mod}.log", "w") if log_dir else subprocess.DEVNULL)  # noqa: SIM115
         procs.append(subprocess.Popen([sys.executable, "-m", mod, "--ros-args", "--params-file",
                                        str(PARAMS), *extra], env=env, stdout=out,
@@ -184,6 +185,8 @@ def run(sim_seconds: float, realtime: bool, seed: int = 1, log_dir: Path | None 
             elif "control loop" in st.name:
                 kv = {k.key: k.value for k in st.values}
                 state["guard_trips"] = int(kv.get("guard_trips", state["guard_trips"]))
+                result.parameter_ms_max = float(kv.get("parameter_change_ms_max", "nan"))
+                result.steps = int(kv.get("states", result.steps))
 
     if not realtime:  # lockstep: sim time is the clock of the run
         node.create_subscription(JointState, "/joint_states", on_state, 10)
@@ -267,6 +270,14 @@ def run(sim_seconds: float, realtime: bool, seed: int = 1, log_dir: Path | None 
     return result
 
 
+def bare_missed_pct(seconds: float) -> float:
+    """Missed periods (%) of the bare realtime loop, two processes, for ``seconds``."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from bench_realtime import bare_run
+
+    return bare_run(seconds, False)["missed_pct"]
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--seconds", type=float, default=600.0, help="sim time (lockstep) or wall")
@@ -283,6 +294,14 @@ def main() -> int:
     if args.realtime:
         first, last = r.missed_rates()
         print(f"  missed periods: {first:.2f}/s in the first third, {last:.2f}/s in the last")
+        w = [x for x in r.windows if x.t >= WARMUP]
+        ours = 100 * (w[-1].missed - w[0].missed) / max(1000 * (w[-1].t - w[0].t), 1)
+        bare = bare_missed_pct(args.seconds)
+        print(f"  missed {ours:.2f} % of periods after the warm-up; the bare two-process loop "
+              f"(bench/bare_realtime.py) right after, as long: {bare:.2f} % "
+              f"(ratio {ours / max(bare, 1e-9):.2f})")
+        print(f"  the longest a law switch held the controller's thread: "
+              f"{r.parameter_ms_max:.2f} ms")
     for law, e in r.max_errors().items():
         what = "settled error" if law in TASK_LAWS else "max tracking error"
         print(f"  {law:24s} {what} {e:.4g} {'m' if law in TASK_LAWS else 'rad'}")

@@ -6,7 +6,6 @@ Publishes /joint_states (stamped in sim time) and /clock; takes /effort_controll
 
 from __future__ import annotations
 
-import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -17,6 +16,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from motion_control.ros.parameters import declare
+from motion_control.ros.run import apply_scheduling
 from sim_bridge.core import STARTUP_REOFFER, SimCore, load_world
 from sim_bridge.parameters import SIM
 
@@ -30,6 +30,7 @@ class SimNode(Node):
         self.world, what, self._tmp = load_world(values, self.get_logger())
         w = self.world
         self.publish_clock = values["publish_clock"]
+        self.clock_every = int(values["clock_every"])
         self._state = JointState(name=w.joint_names + list(w.held))
         self._clock = ClockMsg()
         self._held_q = list(w.held.values())
@@ -42,47 +43,40 @@ class SimNode(Node):
         self.create_subscription(Float64MultiArray, "effort_controller/commands",
                                  self._on_command, 10)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._lock = threading.Lock()  # the realtime thread and the command callback
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        if self.mode == "realtime":
-            # A thread sleeping to absolute deadlines: executor timers fire early and
-            # irregularly here, which aliased steps against the replies (seen: 23 % missed).
-            self._thread = threading.Thread(target=self._realtime_loop, daemon=True)
-        else:
+        # realtime: stepped at absolute deadlines on the executor's own thread (run() spins up
+        # to next_deadline() and calls on_deadline()): one thread, one clock. A thread of its
+        # own contended with the executor for the GIL; executor timers fire early and
+        # irregularly here, which aliased steps against the replies (seen: 23 % missed).
+        self._deadline: float | None = None
+        if self.mode != "realtime":
             self.create_timer(min(0.01, STARTUP_REOFFER / 5), self.core.check_lockstep,
                               clock=steady)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_timer(1.0, self._publish_diagnostics, clock=steady)
         self.get_logger().info(f"{what}: {w.n} joints {w.joint_names}, {self.mode}, "
                                f"dt = {values['time_step']} s")
+        apply_scheduling(values["realtime_priority"], values["cpu_affinity"], self.get_logger())
         self.core.start()
-        if self._thread is not None:
-            self._thread.start()
 
-    def _realtime_loop(self) -> None:
-        """Step at absolute deadlines k·time_step; a late period is counted in late_steps."""
+    def next_deadline(self) -> float | None:
+        """realtime: the time.perf_counter() at which the next step is due; lockstep: None."""
+        if self.mode != "realtime":
+            return None
+        if self._deadline is None:
+            self._deadline = time.perf_counter() + self.world.config.time_step
+        return self._deadline
+
+    def on_deadline(self) -> None:
+        """realtime: the step due at next_deadline() (k·time_step); a period begun more than
+        one period late counts in late_steps, and far behind (suspended?) resynchronises."""
         period = self.world.config.time_step
-        deadline = time.perf_counter() + period
-        while not self._stop.is_set():
-            delay = deadline - time.perf_counter()
-            if delay > 0:
-                time.sleep(delay)
-            elif -delay > period:
-                self.core.late_steps += 1
-                if -delay > 50 * period:  # far behind (suspended?): resynchronise
-                    deadline = time.perf_counter()
-            with self._lock:
-                if self._stop.is_set():
-                    return
-                try:
-                    self.core.tick_realtime()
-                except Exception as exc:  # noqa: BLE001
-                    if not self.context.ok():
-                        return  # Ctrl-C shut rclpy down under us: end quietly
-                    self.get_logger().error(f"realtime step failed: {exc}")
-                    return
-            deadline += period
+        late = time.perf_counter() - self._deadline
+        if late > period:
+            self.core.late_steps += 1
+            if late > 50 * period:
+                self._deadline = time.perf_counter()
+        self._deadline += period
+        self.core.tick_realtime()
 
     def _publish_state(self, reoffer: bool = False) -> None:
         q, v, tau = self.world.state_lists()
@@ -95,13 +89,12 @@ class SimNode(Node):
         msg.effort = tau + self._zeros_held
         self._state_pub.publish(msg)  # first: the controller is waiting for it
         self.core.offered(reoffer)
-        if self.publish_clock and not reoffer:
+        if self.publish_clock and not reoffer and self.world.steps % self.clock_every == 0:
             self._clock.clock = stamp
             self._clock_pub.publish(self._clock)
 
     def _on_command(self, msg: Float64MultiArray) -> None:
-        with self._lock:
-            self.core.on_command(msg.layout.dim[0].label if msg.layout.dim else "", msg.data)
+        self.core.on_command(msg.layout.dim[0].label if msg.layout.dim else "", msg.data)
 
     def diagnostics(self) -> DiagnosticStatus:
         """The simulator's health as one DiagnosticStatus."""
@@ -115,11 +108,7 @@ class SimNode(Node):
         self._diag_pub.publish(DiagnosticArray(status=[self.diagnostics()]))
 
     def destroy_node(self) -> None:
-        self._stop.set()
-        if self._thread is not None and self._thread.is_alive():
-            self._thread.join(timeout=2.0)
-        with self._lock:
-            self.world.close()
+        self.world.close()
         if self._tmp is not None:
             self._tmp.cleanup()
         super().destroy_node()

@@ -3,7 +3,7 @@ the node declares its descriptors from this table and checks values with it. No 
 
 from __future__ import annotations
 
-from motion_control.core.parameters import Param
+from motion_control.core.parameters import SCHEDULING, Param
 
 _PER_JOINT = "one value for all joints or one per joint"
 
@@ -20,7 +20,8 @@ SIM: tuple[Param, ...] = (
           "URDF's movable ones); others are held by position control", read_only=True),
     Param("mode", "string", "lockstep",
           "lockstep: step when the answer to the last state arrives (deterministic); "
-          "realtime: step on a wall-clock thread, the last command held",
+          "realtime: step at absolute wall-clock deadlines on the executor's thread, the last "
+          "command held",
           choices=("lockstep", "realtime"), read_only=True),
     Param("time_step", "double", 0.001, "the pybullet step", "s", low=0.0, low_open=True,
           read_only=True),
@@ -31,6 +32,10 @@ SIM: tuple[Param, ...] = (
           "lockstep: without an answer for this long, warn and offer the state again (it "
           "never steps without one)", "s", low=0.0, low_open=True, read_only=True),
     Param("publish_clock", "bool", True, "publish /clock (sim time)", read_only=True),
+    Param("clock_every", "int", 10,
+          "publish /clock on every N-th step (10: 100 Hz at the 1 ms step; 1: every step, "
+          "which costs each reader, every node with use_sim_time, a message per step); "
+          "/joint_states carries every step's time in its stamp", low=1, read_only=True),
     Param("wait_for_subscribers", "int", 0,
           "lockstep: no step until this many readers listen to /joint_states", low=0,
           read_only=True),
@@ -57,4 +62,5 @@ SIM: tuple[Param, ...] = (
     Param("executor", "string", "events",
           "the rclpy executor, read from the command line before the node exists",
           choices=("events", "single"), read_only=True),
+    *SCHEDULING,
 )

@@ -218,8 +218,10 @@ class System:
         return p
 
     def start_controller(self, *args):
-        p = Proc("controller", ["--ros-args", "--params-file", str(self.params), *args],
-                 self.domain, self.tmp)
+        # the tests compare each command with its own reference and error: all of them (the
+        # default, monitor_every 10, publishes every 10th; test_monitor_default checks that)
+        p = Proc("controller", ["--ros-args", "--params-file", str(self.params),
+                                "-p", "monitor_every:=1", *args], self.domain, self.tmp)
         self.procs.append(p)
         return p
 

@@ -297,7 +297,7 @@ def test_a_refused_request_changes_nothing_not_even_monitor_every(model):
     before = core.describe()
     why = core.set_parameters({"monitor_every": 5, "kp": [1.0, 2.0]})
     assert why is not None and "kp has 2 values" in why
-    assert core.monitor_every == 1 and core.describe() == before
+    assert core.monitor_every == 10 and core.describe() == before  # the default, unchanged
     assert core.set_parameters({"monitor_every": 5}) is None and core.monitor_every == 5
 
 

@@ -56,7 +56,8 @@ def test_every_law_switches_through_set_parameters_and_takes_effect(system):
         # after the switch for sure: the controller's own clock when it published diagnostics
         # naming the new law (the probe's view of sim time can lag: its references were then a
         # backlog from before the switch, 1 run in 9)
-        t_after = system.diagnostic_stamps[-1] + 0.01
+        # + 0.02: that clock is /clock, which moves in 10 ms steps (clock_every 10)
+        t_after = system.diagnostic_stamps[-1] + 0.02
 
         def pairs(t=t_after):
             """(reference, the state it answers) after t; a reference can arrive before its
@@ -169,7 +170,7 @@ def test_a_refused_request_changes_nothing_not_even_monitor_every():
         res = node.set_parameters_atomically([Parameter("monitor_every", value=5),
                                               Parameter("kp", value=[1.0, 2.0])])
         assert not res.successful and "kp has 2 values" in res.reason
-        assert node.core.monitor_every == 1 and node.get_parameter("monitor_every").value == 1
+        assert node.core.monitor_every == 10 and node.get_parameter("monitor_every").value == 10
         assert node.set_parameters_atomically([Parameter("monitor_every", value=5)]).successful
         assert node.core.monitor_every == 5
     finally:

@@ -67,6 +67,9 @@ class LoopTiming:
         self.compute_us: deque[float] = deque(maxlen=TIMING_SAMPLES)
         self.publish_us: deque[float] = deque(maxlen=TIMING_SAMPLES)
         self.period_us: deque[float] = deque(maxlen=TIMING_SAMPLES)
+        #: the longest a parameter change (a law switch builds and checks the new law) held
+        #: the thread that steps the loop, ms
+        self.parameter_ms_max = 0.0
         self._t_prev: float | None = None
 
     def add(self, t_in: float, t_publish: float, t_done: float) -> None:
@@ -87,7 +90,8 @@ class LoopTiming:
                 "compute_us_max": f"{max(c):.1f}" if c else "nan",
                 "publish_us_median": pct(pu, 50),
                 "period_us_median": pct(pr, 50), "period_us_p99": pct(pr, 99),
-                "period_us_max": f"{max(pr):.1f}" if pr else "nan"}
+                "period_us_max": f"{max(pr):.1f}" if pr else "nan",
+                "parameter_change_ms_max": f"{self.parameter_ms_max:.2f}"}
 
     def __repr__(self) -> str:
         return f"LoopTiming({len(self.compute_us)} samples)"

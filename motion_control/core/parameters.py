@@ -198,17 +198,31 @@ LAW: tuple[Param, ...] = (
           "s", low=0.0, low_open=True),
 )
 
+#: the process's scheduling, opt-in (ros2_control_node's thread_priority and cpu_affinity; the
+#: defaults leave the scheduler alone, and every figure in the README holds without them)
+SCHEDULING: tuple[Param, ...] = (
+    Param("realtime_priority", "int", 0,
+          "SCHED_FIFO priority for every thread of the process (0: the normal scheduler); "
+          "refused by the system (no CAP_SYS_NICE or rtprio limit): a warning, and the node "
+          "runs on", low=0, high=99, read_only=True),
+    Param("cpu_affinity", "int", -1,
+          "pin every thread of the process to this CPU (-1: any CPU); an index the machine "
+          "lacks: a warning, and the node runs on", low=-1, read_only=True),
+)
+
 #: the node's own settings, outside the law
 NODE: tuple[Param, ...] = (
     Param("state_timeout", "double", 0.1,
           "watchdog: no valid state for this long (wall clock) → the safe command", "s",
           low=0.0, low_open=True),
-    Param("monitor_every", "int", 1,
+    Param("monitor_every", "int", 10,
           "publish ~/reference and ~/error (task laws: ~/task_reference, ~/task_error) on "
-          "every N-th command", low=1),
+          "every N-th command (10: 100 Hz at 1 kHz; 1 publishes every command and costs "
+          "each of the two topics' readers one DDS write per step)", low=1),
     Param("executor", "string", "events",
           "the rclpy executor, read from the command line before the node exists",
           choices=("events", "single"), read_only=True),
+    *SCHEDULING,
 )
 
 CONTROLLER: tuple[Param, ...] = MODEL + LAW + NODE

@@ -38,6 +38,7 @@ from motion_control.ros.messages import (
     trajectory_points,
 )
 from motion_control.ros.parameters import declare
+from motion_control.ros.run import apply_scheduling
 
 TASK_AXES = ["x", "y", "z", "rx", "ry", "rz"]  # names of ~/task_error's six entries
 #: ~/trajectory_status: one answer per trajectory or target received, kept for late joiners
@@ -98,9 +99,13 @@ class ControllerNode(Node):
             f"{self.model.name}: {n} joints {names}, effort limits "
             f"{np.round(self.core.loop.upper, 3).tolist()}; {self.core.describe()} (gains "
             f"derived again at the first state)")
+        apply_scheduling(values["realtime_priority"], values["cpu_affinity"], self.get_logger())
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        t0 = time.perf_counter()
         reason = self.core.set_parameters({p.name: p.value for p in params})
+        timing = self.core.timing
+        timing.parameter_ms_max = max(timing.parameter_ms_max, (time.perf_counter() - t0) * 1e3)
         return SetParametersResult(successful=reason is None, reason=reason or "")
 
     def _on_state(self, msg: JointState) -> None:

@@ -15,14 +15,15 @@ from rclpy.signals import SignalHandlerOptions
 SPIN_TIMEOUT = 0.1  # s. EventsExecutor here needs a timeout to hear other processes.
 
 
-def make_executor(kind: str = "events"):
-    """``events`` (rclpy.experimental.EventsExecutor: ~11 µs per callback) or ``single``."""
+def make_executor(kind: str = "events", context=None):
+    """``events`` (rclpy.experimental.EventsExecutor: ~11 µs per callback) or ``single``, on
+    ``context`` (None: rclpy's default context)."""
     if kind == "events":
         from rclpy.experimental import EventsExecutor
 
-        return EventsExecutor()
+        return EventsExecutor(context=context)
     if kind == "single":
-        return rclpy.executors.SingleThreadedExecutor()
+        return rclpy.executors.SingleThreadedExecutor(context=context)
     raise ValueError(f"executor must be 'events' or 'single', got {kind!r}")
 
 
@@ -69,6 +70,54 @@ def wait_for_subscribers(node: Node, publishers, timeout: float) -> bool:
     return True
 
 
+def spin_once_paced(executor, paced: Node | None = None) -> None:
+    """One turn of the spin loop: serve one callback (at most SPIN_TIMEOUT s of waiting); with
+    ``paced``, a node stepping at deadlines (the realtime sim: ``next_deadline()``, a
+    time.perf_counter() value, and ``on_deadline()``), wait at most up to its deadline and
+    step it once due. Callbacks and steps share this one thread and one clock: no thread
+    contends for the GIL, no timer fires early."""
+    if paced is None:
+        executor.spin_once(timeout_sec=SPIN_TIMEOUT)
+        return
+    delay = paced.next_deadline() - time.perf_counter()
+    if delay > 0:
+        executor.spin_once(timeout_sec=min(delay, SPIN_TIMEOUT))
+    else:
+        paced.on_deadline()
+
+
+def apply_scheduling(priority: int, cpu: int, log) -> list[str]:
+    """SCHED_FIFO at ``priority`` (0: leave the scheduler alone) and affinity to ``cpu`` (-1:
+    any) for every thread of this process (rclpy's and the middleware's too), as realtime_tools'
+    configure_sched_fifo and set_thread_affinity do for one thread. What the system refuses is
+    a warning through ``log`` naming what to change, never an error. Returns what was applied."""
+    import os
+
+    applied = []
+    tids = [int(t) for t in os.listdir("/proc/self/task")] if os.path.isdir("/proc/self/task") \
+        else [0]
+    if cpu >= 0:
+        try:
+            for tid in tids:
+                os.sched_setaffinity(tid, {cpu})
+            applied.append(f"pinned to CPU {cpu}")
+        except OSError as exc:
+            log.warning(f"cpu_affinity {cpu} refused ({exc.strerror}; this machine has CPUs "
+                        f"{sorted(os.sched_getaffinity(0))}): running on any CPU")
+    if priority > 0:
+        try:
+            for tid in tids:
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+            applied.append(f"SCHED_FIFO priority {priority}")
+        except OSError as exc:
+            log.warning(f"realtime_priority {priority} refused ({exc.strerror}): running at "
+                        f"normal priority; allow it with an rtprio limit (ulimit -r, "
+                        f"/etc/security/limits.conf) or CAP_SYS_NICE")
+    if applied:
+        log.info(f"scheduling: {', '.join(applied)} for {len(tids)} threads")
+    return applied
+
+
 class StopSignals:
     """SIGINT and SIGTERM set ``requested`` instead of shutting rclpy down under a callback.
 
@@ -104,7 +153,11 @@ class StopSignals:
 def run(factories: Sequence[Callable[[], Node]], args: Sequence[str] | None = None,
         executor: str = "events") -> int:
     """Init rclpy with ``args`` (sys.argv: --ros-args), build nodes, spin until SIGINT or
-    SIGTERM (then stop the executor, the nodes and rclpy, in that order: exit code 0)."""
+    SIGTERM (then stop the executor, the nodes and rclpy, in that order: exit code 0).
+
+    A node with ``next_deadline()`` returning a time.perf_counter() value (the realtime sim)
+    has ``on_deadline()`` called when it is due, on the spinning thread, callbacks being
+    served until then."""
     rclpy.init(args=list(sys.argv if args is None else args),
                signal_handler_options=SignalHandlerOptions.NO)
     nodes: list[Node] = []
@@ -119,9 +172,11 @@ def run(factories: Sequence[Callable[[], Node]], args: Sequence[str] | None = No
                 if stop.requested:
                     break
             errors: list[float] = []
+            paced = next((n for n in nodes if getattr(n, "next_deadline", lambda: None)()
+                          is not None), None)
             while rclpy.ok() and not stop.requested:
                 try:
-                    ex.spin_once(timeout_sec=SPIN_TIMEOUT)
+                    spin_once_paced(ex, paced)
                 except (KeyboardInterrupt, ExternalShutdownException):
                     break
                 except Exception as exc:  # noqa: BLE001 - a callback failed: keep the node up

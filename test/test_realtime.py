@@ -1,0 +1,190 @@
+"""The 1 kHz loop's plumbing: the realtime sim stepping on the executor's thread, /clock and the
+monitor topics below the step rate by default, and the opt-in realtime scheduling (real rclpy
+over DDS, real pybullet; no wall-time assertions beyond 'it steps at all, once per period')."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from rclpy.context import Context
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+
+from motion_control.core.robots import BUILTIN_ROBOTS
+from motion_control.ros.run import make_executor, spin_once_paced
+
+from ros_helpers import BIN, IIWA, Proc, fresh_domain, ros_env
+
+pytestmark = pytest.mark.timeout(120)
+JOINTS = list(BUILTIN_ROBOTS["iiwa"].joints)
+
+
+def _context(*args: str) -> Context:
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=fresh_domain(), args=["x", "--ros-args", *args])
+    return ctx
+
+
+def test_the_realtime_sim_steps_on_the_spinning_thread_at_its_deadlines():
+    """No thread of its own: spin_once_paced steps it, one step per elapsed period, and serves
+    a subscription of the same executor in between (its /clock every clock_every = 10 steps)."""
+    from sim_bridge.node import SimNode
+
+    ctx = _context("-p", "mode:=realtime", "-p", "robot:=iiwa")
+    threads = threading.active_count()
+    sim = SimNode(context=ctx)
+    probe = rclpy.create_node("probe", context=ctx)
+    clocks: list[int] = []
+    states: list[int] = []
+    probe.create_subscription(ClockMsg, "/clock",
+                              lambda m: clocks.append(m.clock.sec * 10**9 + m.clock.nanosec), 100)
+    probe.create_subscription(JointState, "/joint_states",
+                              lambda m: states.append(m.header.stamp.nanosec), 1000)
+    ex = make_executor("events", ctx)
+    ex.add_node(sim)
+    ex.add_node(probe)
+    try:
+        assert threading.active_count() == threads  # no stepping thread was started
+        t0, steps0 = time.perf_counter(), sim.world.steps
+        while time.perf_counter() - t0 < 1.0:
+            spin_once_paced(ex, sim)
+        elapsed, steps = time.perf_counter() - t0, sim.world.steps - steps0
+        # one step per period that ended (a late period catches up, never skips a step)
+        assert abs(steps - elapsed / sim.world.config.time_step) <= 3, (steps, elapsed)
+        end = time.monotonic() + 2.0
+        while len(states) < 0.8 * steps and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+        assert len(states) >= 0.8 * steps  # the probe was served between the steps
+        gaps = np.diff(clocks)
+        assert len(gaps) > 10 and set(gaps.tolist()) == {10_000_000}  # /clock at 100 Hz
+    finally:
+        ex.shutdown(timeout_sec=1.0)
+        probe.destroy_node()
+        sim.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+def test_by_default_the_monitor_topics_carry_every_tenth_command():
+    """~/reference and ~/error at a tenth of the state rate (monitor_every = 10), each stamped
+    with the state it answers; the command answers every state."""
+    from std_msgs.msg import Float64MultiArray
+
+    from motion_control.ros.controller_node import ControllerNode
+
+    ctx = _context("--params-file", str(IIWA))
+    node = ControllerNode(context=ctx)
+    probe = rclpy.create_node("probe", context=ctx)
+    refs, errs, cmds = [], [], []
+    probe.create_subscription(JointState, "/motion_controller/reference",
+                              lambda m: refs.append(m.header.stamp.nanosec), 100)
+    probe.create_subscription(JointState, "/motion_controller/error",
+                              lambda m: errs.append(m.header.stamp.nanosec), 100)
+    probe.create_subscription(Float64MultiArray, "/effort_controller/commands",
+                              lambda m: cmds.append(1), 1000)
+    pub = probe.create_publisher(JointState, "/joint_states", 1000)
+    ex = make_executor("events", ctx)
+    ex.add_node(node)
+    ex.add_node(probe)
+    try:
+        end = time.monotonic() + 10
+        while not (pub.get_subscription_count() and node._ref_pub.get_subscription_count() and
+                   node._cmd_pub.get_subscription_count()) and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+        q0 = list(BUILTIN_ROBOTS["iiwa"].home)
+        for k in range(1, 101):
+            msg = JointState(name=JOINTS, position=q0, velocity=[0.0] * 7)
+            msg.header.stamp.nanosec = k * 1_000_000
+            pub.publish(msg)
+            end = time.monotonic() + 2
+            while len(cmds) < k and time.monotonic() < end:
+                ex.spin_once(timeout_sec=0.05)
+        end = time.monotonic() + 2
+        while min(len(refs), len(errs)) < 10 and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+        assert len(cmds) == 100
+        assert refs == errs, (refs, errs)
+        assert refs == [k * 10_000_000 for k in range(1, 11)], refs
+    finally:
+        ex.shutdown(timeout_sec=1.0)
+        probe.destroy_node()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+def _scheduling(pid: int) -> tuple[set[int], set[frozenset[int]]]:
+    """The scheduling policies and CPU sets of every thread of a process."""
+    policies, cpus = set(), set()
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        policies.add(os.sched_getscheduler(int(tid)))
+        cpus.add(frozenset(os.sched_getaffinity(int(tid))))
+    return policies, cpus
+
+
+def _may_use_fifo() -> bool:
+    try:
+        out = subprocess.run([sys.executable, "-c", "import os; os.sched_setscheduler(0, "
+                              "os.SCHED_FIFO, os.sched_param(1))"], capture_output=True,
+                             timeout=10)
+    except OSError:
+        return False
+    return out.returncode == 0
+
+
+@pytest.mark.skipif(not _may_use_fifo(), reason="this machine refuses SCHED_FIFO to tests")
+@pytest.mark.parametrize("executable", ["sim", "controller"])
+def test_realtime_priority_and_cpu_affinity_apply_to_every_thread(executable, tmp_path):
+    domain = fresh_domain()
+    p = Proc(executable, ["--ros-args", "--params-file", str(IIWA), "-p", "mode:=realtime",
+                          "-p", "realtime_priority:=10", "-p", "cpu_affinity:=0"],
+             domain, tmp_path)
+    try:
+        end = time.monotonic() + 30
+        while "scheduling:" not in p.output() and p.alive() and time.monotonic() < end:
+            time.sleep(0.1)
+        assert "SCHED_FIFO priority 10" in p.output() and "pinned to CPU 0" in p.output()
+        policies, cpus = _scheduling(p.popen.pid)
+        assert policies == {os.SCHED_FIFO} and cpus == {frozenset({0})}
+    finally:
+        assert p.stop() == 0
+
+
+@pytest.mark.parametrize("executable", ["sim", "controller"])
+def test_refused_scheduling_is_a_warning_naming_what_to_change_and_the_node_runs(executable,
+                                                                                tmp_path):
+    """Without CAP_SYS_NICE (dropped with setpriv where we are root) and with a CPU the
+    machine lacks: two warnings, the node keeps running at normal priority on every CPU."""
+    domain = fresh_domain()
+    prefix = []
+    if os.geteuid() == 0:
+        prefix = ["setpriv", "--bounding-set=-sys_nice", "--inh-caps=-sys_nice", "--"]
+    cpu = os.cpu_count() + 5
+    log = tmp_path / f"{executable}.log"
+    with open(log, "w") as fh:
+        popen = subprocess.Popen([*prefix, str(BIN / executable), "--ros-args",
+                                  "--params-file", str(IIWA), "-p", "realtime_priority:=10",
+                                  "-p", f"cpu_affinity:={cpu}"], env=ros_env(domain),
+                                 stdout=fh, stderr=subprocess.STDOUT)
+        try:
+            end = time.monotonic() + 30
+            while "realtime_priority 10 refused" not in log.read_text() and \
+                    popen.poll() is None and time.monotonic() < end:
+                time.sleep(0.1)
+            time.sleep(0.5)
+            text = log.read_text()
+            assert popen.poll() is None, text  # still running
+            assert "[WARN]" in text and f"cpu_affinity {cpu} refused" in text, text
+            assert "realtime_priority 10 refused (Operation not permitted)" in text, text
+            assert "CAP_SYS_NICE" in text and "ulimit -r" in text
+            policies, cpus = _scheduling(popen.pid)
+            assert policies == {os.SCHED_OTHER}
+            assert cpus == {frozenset(os.sched_getaffinity(0))}
+        finally:
+            popen.send_signal(2)
+            assert popen.wait(15) == 0

@@ -1,5 +1,5 @@
 """Median µs per control step for every law on the iiwa, as a ratio to the bare Pinocchio
-calls the law needs, all measured in this run (task laws: targets 30 µs for
+calls the law needs, measured interleaved with them in this run (task laws: targets 30 µs for
 task_inverse_dynamics, 40 µs for se3_inverse_dynamics).
 
 A step is ControlLoop.step: shape check, the law, the finiteness check, the effort clamp.
@@ -69,13 +69,23 @@ def main() -> None:
     for name in JOINT_LAWS:
         law = make_law(name, model, gains, mismatch=Mismatch(mass_scale=0.9))
         loop = ControlLoop(law)
-        us = median_us(loop.step, states, repeats)
         b = needs[name]
-        ratio = f"{us / bare_us[b]:6.2f}" if b != "none" else "     -"
-        print(f"{name:30s} {us:8.2f} {b:>14s} {bare_us[b]:8.2f} {ratio} "
-              f"{us / bare_us['rnea']:7.2f}")
+        us, b_us, rnea_us = interleaved(
+            [loop.step, bare[b], bare["rnea"]], states, max(repeats // ROUNDS, 20))
+        ratio = f"{us / b_us:6.2f}" if b != "none" else "     -"
+        print(f"{name:30s} {us:8.2f} {b:>14s} {b_us:8.2f} {ratio} {us / rnea_us:7.2f}")
     guard_bench(model, gains, states, repeats)
     task_bench(model, gains, states, repeats, bare_us["rnea"])
+
+
+ROUNDS = 5
+
+
+def interleaved(fns, states, repeats: int) -> list[float]:
+    """Median µs per call of each of ``fns``, measured in ROUNDS interleaved rounds (machine
+    noise falls on all alike): the median of each one's round medians."""
+    rounds = [[median_us(fn, states, repeats) for fn in fns] for _ in range(ROUNDS)]
+    return [float(np.median([r[i] for r in rounds])) for i in range(len(fns))]
 
 
 class _NoGuard:
@@ -148,8 +158,7 @@ def task_bench(model: RobotModel, gains, states, repeats: int, rnea_us: float) -
     for name in TASK_LAWS:
         law = make_law(name, model, gains, task=default_task_config(model, frame))
         loop = ControlLoop(law)
-        us = median_us(loop.step, task_states, repeats)
-        b = median_us(bare[name], task_states, repeats)
+        us, b = interleaved([loop.step, bare[name]], task_states, max(repeats // ROUNDS, 20))
         print(f"{name:30s} {us:8.2f} {b:8.2f} {us / b:6.2f} {us / rnea_us:7.2f}")
 
 

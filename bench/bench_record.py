@@ -17,6 +17,7 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
 from motion_control.bag.reader import read_bag
+from motion_control.core import parameters
 
 
 def main() -> None:
@@ -37,14 +38,17 @@ def main() -> None:
         ref_stamps = np.unique([r.header.stamp.sec * 10**9 + r.header.stamp.nanosec for r in
                                 (deserialize_message(m.data, JointState)
                                  for m in bag.on("/motion_controller/reference"))])
-        ref_gaps = int(np.sum(np.diff(ref_stamps) != 1_000_000))
+        # ~/reference on every monitor_every-th command (the default, 10: every 10 ms)
+        every = parameters.defaults(parameters.NODE)["monitor_every"]
+        ref_gaps = int(np.sum(np.diff(ref_stamps) != every * 1_000_000))
         late = int((ref_stamps[0] - distinct[0]) // 1_000_000)
         n_cmd = len(bag.on("/effort_controller/commands"))
     print(f"lockstep without recording: {bare['rate']:.0f} it/s; with recording "
           f"{rec['rate']:.0f} it/s: ratio {rec['rate'] / bare['rate']:.2f}")
     print(f"recorded {len(bag.messages)} messages: /joint_states {len(distinct)} distinct stamps "
           f"of {expected_states} steps ({expected_states - len(distinct)} lost, {gaps} gaps); "
-          f"~/reference {len(ref_stamps)} stamps, {ref_gaps} gaps after the first; the first state "
+          f"~/reference {len(ref_stamps)} stamps (every {every} ms), {ref_gaps} gaps after the "
+          f"first; the first state "
           f"and the first reference recorded are {abs(late)} steps apart (DDS discovery); "
           f"commands {n_cmd}")
 

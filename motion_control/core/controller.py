@@ -145,6 +145,7 @@ class ControllerCore:
         self._built = built
         n = model.n
         self.out = model.user_order  # model order -> command (``joints``) order
+        self._out_identity = bool((self.out == np.arange(n)).all())
         self.joint_names = [model.joint_names[i] for i in self.out]
         self.reference: Reference | None = None
         self.task_reference: TaskReference | None = None
@@ -334,7 +335,7 @@ class ControllerCore:
                 if self.period() > self._built.period * 1.01:
                     self._rebuild_at(q, f"the measured period {self.period() * 1e3:.3g} ms")
         self.tau = tau
-        self.command = tau[self.out]
+        self.command = tau if self._out_identity else tau[self.out]  # tau is the step's own
         self._t_prev = self.t_last = t
         self.q, self.v = q, v
         self._last_valid_wall = self.clock()

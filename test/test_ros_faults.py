@@ -71,12 +71,16 @@ def test_sim_killed_mid_trajectory_stops_motion_and_a_new_sim_is_taken_up_withou
                           "a zero-torque command")
     first = next(i for i, c in enumerate(system.commands[n_cmd:], n_cmd) if c == zero)
     assert system.command_labels[first] == "safe_command"  # the watchdog's, not the law's
-    n_ref = len(system.references)
-    system.start_sim()
-    system.probe.wait_for(lambda: len(system.references) > n_ref + 300, 20,
-                          "the loop to run again")
+    n_ref, n_states = len(system.references), len(system.states)
+    # The probe matches the new sim's writer on its own, possibly later than the controller
+    # does (seen: 300 references in, the probe had no state of the new sim yet, and q() was
+    # the killed sim's last state). So the new sim steps only once both listen, and only states
+    # received after the restart count: its stamps restart at 0, like the killed sim's.
+    system.start_sim("-p", "wait_for_subscribers:=2")
+    system.probe.wait_for(lambda: len(system.references) > n_ref + 300 and
+                          len(system.states) > n_states + 300, 20, "the loop to run again")
     first = system.references[n_ref]
-    states = {stamp(s): s for s in system.states[-3000:]}
+    states = {stamp(s): s for s in system.states[n_states:]}
     st = states[stamp(first)]
     np.testing.assert_array_equal(first.position, st.position[:7])  # holds where it is
     np.testing.assert_allclose(first.effort, expected_torque(model, "inverse_dynamics", values,

@@ -48,6 +48,7 @@ class SimNode(Node):
         # own contended with the executor for the GIL; executor timers fire early and
         # irregularly here, which aliased steps against the replies (seen: 23 % missed).
         self._deadline: float | None = None
+        self.skipped_periods = 0  # realtime: periods dropped when resynchronising
         if self.mode != "realtime":
             self.create_timer(min(0.01, STARTUP_REOFFER / 5), self.core.check_lockstep,
                               clock=steady)
@@ -68,12 +69,14 @@ class SimNode(Node):
 
     def on_deadline(self) -> None:
         """realtime: the step due at next_deadline() (k·time_step); a period begun more than
-        one period late counts in late_steps, and far behind (suspended?) resynchronises."""
+        one period late counts in late_steps, and far behind (suspended?) resynchronises: the
+        periods it drops count in skipped_periods."""
         period = self.world.config.time_step
         late = time.perf_counter() - self._deadline
         if late > period:
             self.core.late_steps += 1
             if late > 50 * period:
+                self.skipped_periods += int(late / period)
                 self._deadline = time.perf_counter()
         self._deadline += period
         self.core.tick_realtime()

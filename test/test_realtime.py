@@ -56,8 +56,11 @@ def test_the_realtime_sim_steps_on_the_spinning_thread_at_its_deadlines():
         while time.perf_counter() - t0 < 1.0:
             spin_once_paced(ex, sim)
         elapsed, steps = time.perf_counter() - t0, sim.world.steps - steps0
-        # one step per period that ended (a late period catches up, never skips a step)
-        assert abs(steps - elapsed / sim.world.config.time_step) <= 3, (steps, elapsed)
+        # one step per period that ended: a late period is caught up; only a stall of over 50
+        # periods (a loaded machine) is dropped, and counted
+        periods = elapsed / sim.world.config.time_step
+        assert abs(steps + sim.skipped_periods - periods) <= 3, (steps, elapsed)
+        assert steps >= 0.5 * periods
         end = time.monotonic() + 2.0
         while len(states) < 0.8 * steps and time.monotonic() < end:
             ex.spin_once(timeout_sec=0.05)

@@ -17,8 +17,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-import rclpy
-from bench_ros_loop import env
+from bench_ros_loop import env, probe, start_nodes, terminate
 from diagnostic_msgs.msg import DiagnosticArray
 
 from motion_control.core.robots import config_dir
@@ -60,18 +59,10 @@ def cpu_seconds(pids: list[int]) -> float:
 def one_run(seconds: float, single: bool, extra: list[str]) -> dict[str, float]:
     """Ours: missed % (missed + late periods) and latency median / p99 (µs) over the run."""
     e = env()
-    args = ["--ros-args", "--params-file", str(config_dir() / "iiwa.yaml"),
-            "-p", "mode:=realtime", *extra]
     mods = ["motion_control.cli.sim_and_controller"] if single else ["sim_bridge.node",
                                                                       "motion_control.ros.controller_node"]
-    procs = [subprocess.Popen([sys.executable, "-m", m, *args], env=e,
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-             for m in mods]
-    ctx = rclpy.context.Context()
-    rclpy.init(args=[], context=ctx, domain_id=int(e["ROS_DOMAIN_ID"]))
-    node = rclpy.create_node("bench_rt", context=ctx)
-    ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
+    procs = start_nodes(mods, ["--params-file", str(config_dir() / "iiwa.yaml"),
+                               "-p", "mode:=realtime", *extra], e)
     sim: list[dict[str, str]] = []
 
     def on_diag(m):
@@ -79,33 +70,29 @@ def one_run(seconds: float, single: bool, extra: list[str]) -> dict[str, float]:
             if "sim_bridge:" in st.name:
                 sim.append({kv.key: kv.value for kv in st.values})
 
-    node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
     try:
-        end = time.monotonic() + 60
-        while (not sim or float(sim[-1]["sim_time"]) < 2.0) and time.monotonic() < end:
-            ex.spin_once(timeout_sec=0.1)
-        first = sim[-1]
-        cpu0 = cpu_seconds([p.pid for p in procs])
-        end = time.monotonic() + seconds + 5
-        while float(sim[-1]["sim_time"]) < float(first["sim_time"]) + seconds and \
-                time.monotonic() < end:
-            ex.spin_once(timeout_sec=0.1)
-        last = sim[-1]
-        cpu1 = cpu_seconds([p.pid for p in procs])
-        steps = int(last["steps"]) - int(first["steps"])
-        missed = int(last["missed_periods"]) - int(first["missed_periods"])
-        late = int(last["late_steps"]) - int(first["late_steps"])
-        return {"missed_pct": 100 * (missed + late) / max(steps, 1),
-                "p99_us": float(last["latency_us_p99"]),
-                "median_us": float(last["latency_us_median"]),
-                "cpu_us": (cpu1 - cpu0) / max(steps, 1) * 1e6}
+        with probe(e, "bench_rt") as (node, ex):
+            node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
+            end = time.monotonic() + 60
+            while (not sim or float(sim[-1]["sim_time"]) < 2.0) and time.monotonic() < end:
+                ex.spin_once(timeout_sec=0.1)
+            first = sim[-1]
+            cpu0 = cpu_seconds([p.pid for p in procs])
+            end = time.monotonic() + seconds + 5
+            while float(sim[-1]["sim_time"]) < float(first["sim_time"]) + seconds and \
+                    time.monotonic() < end:
+                ex.spin_once(timeout_sec=0.1)
+            last = sim[-1]
+            cpu1 = cpu_seconds([p.pid for p in procs])
     finally:
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
-        for p in procs:
-            p.terminate()
-        for p in procs:
-            p.wait(10)
+        terminate(procs)
+    steps = int(last["steps"]) - int(first["steps"])
+    missed = int(last["missed_periods"]) - int(first["missed_periods"])
+    late = int(last["late_steps"]) - int(first["late_steps"])
+    return {"missed_pct": 100 * (missed + late) / max(steps, 1),
+            "p99_us": float(last["latency_us_p99"]),
+            "median_us": float(last["latency_us_median"]),
+            "cpu_us": (cpu1 - cpu0) / max(steps, 1) * 1e6}
 
 
 def main() -> None:

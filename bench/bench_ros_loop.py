@@ -10,9 +10,11 @@ from __future__ import annotations
 import argparse
 import os
 import random
+import signal
 import subprocess
 import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -49,6 +51,41 @@ def env() -> dict[str, str]:
             "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "PYTHONUNBUFFERED": "1"}
 
 
+def start_nodes(modules: list[str], ros_args: list[str], e: dict[str, str]
+                ) -> list[subprocess.Popen]:
+    """Each module (``python -m``) with ``--ros-args`` ros_args, in environment e, silent."""
+    return [subprocess.Popen([sys.executable, "-m", m, "--ros-args", *ros_args], env=e,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            for m in modules]
+
+
+@contextmanager
+def probe(e: dict[str, str], name: str):
+    """(node, executor): a node on a context of its own in e's domain, spun by a
+    SingleThreadedExecutor; torn down on leaving."""
+    import rclpy
+
+    ctx = rclpy.context.Context()
+    rclpy.init(args=[], context=ctx, domain_id=int(e["ROS_DOMAIN_ID"]))
+    node = rclpy.create_node(name, context=ctx)
+    ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    try:
+        yield node, ex
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+def terminate(procs: list[subprocess.Popen], sig: int = signal.SIGTERM,
+              timeout: float = 10.0) -> None:
+    """Signal every process, then wait for each (in the order given)."""
+    for p in procs:
+        p.send_signal(sig)
+    for p in procs:
+        p.wait(timeout)
+
+
 def pingpong(seconds: float, executor: str) -> tuple[float, float]:
     e = env()
     pong = subprocess.Popen([sys.executable, str(HERE / "pingpong.py"), "pong", "--executor",
@@ -67,7 +104,6 @@ def lockstep(seconds: float, executor: str, extra: list[str],
              record_to: str | None = None) -> dict[str, float]:
     """Run sim + controller (and a recorder); read the loop rate and compute time from
     /diagnostics."""
-    import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
 
     e = env()
@@ -78,42 +114,37 @@ def lockstep(seconds: float, executor: str, extra: list[str],
                                        record_to, "--quiet"], env=e,
                                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
         time.sleep(2.0)  # the recorder's subscriptions exist before the loop starts
-    procs += [subprocess.Popen([sys.executable, "-m", mod, "--ros-args", "--params-file", params,
-                                "-p", f"executor:={executor}", *extra], env=e,
-                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-              for mod in ("sim_bridge.node", "motion_control.ros.controller_node")]
-    ctx = rclpy.context.Context()
-    rclpy.init(args=[], context=ctx, domain_id=int(e["ROS_DOMAIN_ID"]))
-    node = rclpy.create_node("bench", context=ctx)
-    ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
+    procs += start_nodes(["sim_bridge.node", "motion_control.ros.controller_node"],
+                         ["--params-file", params, "-p", f"executor:={executor}", *extra], e)
     seen: list[tuple[float, dict[str, str]]] = []
+
     def on_diag(m):
         for st in m.status:
             if "motion_controller:" in st.name:
                 seen.append((time.monotonic(), {kv.key: kv.value for kv in st.values}))
 
-    node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
     try:
-        end = time.monotonic() + 60
-        while (not seen or int(seen[-1][1].get("states", "0")) < 1000) and \
-                time.monotonic() < end:
-            ex.spin_once(timeout_sec=0.1)
-        k = len(seen)
-        end = time.monotonic() + seconds + 5
-        while len(seen) < k + int(seconds) + 1 and time.monotonic() < end:
-            ex.spin_once(timeout_sec=0.1)
-        (t0, d0), (t1, d1) = seen[k], seen[-1]
-        rate = (int(d1["states"]) - int(d0["states"])) / (t1 - t0)
-        return {"rate": rate, "compute_median": float(d1["compute_us_median"]),
-                "compute_p99": float(d1["compute_us_p99"]),
-                "publish_median": float(d1["publish_us_median"])}
+        with probe(e, "bench") as (node, ex):
+            node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
+            return _lockstep_rates(seen, ex, seconds)
     finally:
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
-        for p in reversed(procs):  # the recorder last, so it sees everything
-            p.send_signal(2)
-            p.wait(20)
+        terminate(list(reversed(procs)), signal.SIGINT, 20)  # the recorder last: it sees all
+
+
+def _lockstep_rates(seen, ex, seconds: float) -> dict[str, float]:
+    """The loop rate and the controller's timing from its /diagnostics (``seen``)."""
+    end = time.monotonic() + 60
+    while (not seen or int(seen[-1][1].get("states", "0")) < 1000) and time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.1)
+    k = len(seen)
+    end = time.monotonic() + seconds + 5
+    while len(seen) < k + int(seconds) + 1 and time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.1)
+    (t0, d0), (t1, d1) = seen[k], seen[-1]
+    rate = (int(d1["states"]) - int(d0["states"])) / (t1 - t0)
+    return {"rate": rate, "compute_median": float(d1["compute_us_median"]),
+            "compute_p99": float(d1["compute_us_p99"]),
+            "publish_median": float(d1["publish_us_median"])}
 
 
 def main() -> None:

@@ -10,13 +10,10 @@ Run: python bench/bench_switch.py [--rounds 4] [--seconds 5]
 from __future__ import annotations
 
 import argparse
-import subprocess
-import sys
 import time
 
 import numpy as np
-import rclpy
-from bench_ros_loop import env
+from bench_ros_loop import env, probe, start_nodes, terminate
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
@@ -33,15 +30,18 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=5.0, help="length of each phase")
     args = ap.parse_args()
     e = env()
-    ros = ["--ros-args", "--params-file", str(config_dir() / "iiwa.yaml"), "-p", "mode:=realtime"]
-    procs = [subprocess.Popen([sys.executable, "-m", m, *ros], env=e, stdout=subprocess.DEVNULL,
-                              stderr=subprocess.DEVNULL)
-             for m in ("sim_bridge.node", "motion_control.ros.controller_node")]
-    ctx = rclpy.context.Context()
-    rclpy.init(args=[], context=ctx, domain_id=int(e["ROS_DOMAIN_ID"]))
-    node = rclpy.create_node("bench_switch", context=ctx)
-    ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
+    procs = start_nodes(["sim_bridge.node", "motion_control.ros.controller_node"],
+                        ["--params-file", str(config_dir() / "iiwa.yaml"), "-p", "mode:=realtime"],
+                        e)
+    try:
+        with probe(e, "bench_switch") as (node, ex):
+            measure(node, ex, args.rounds, args.seconds)
+    finally:
+        terminate(procs)
+
+
+def measure(node, ex, rounds: int, seconds: float) -> None:
+    """The interleaved phases, printed."""
     diag: dict[str, dict[str, str]] = {}
 
     def on_diag(m):
@@ -52,8 +52,8 @@ def main() -> None:
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
     client = node.create_client(SetParameters, "/motion_controller/set_parameters")
 
-    def spin(seconds: float) -> None:
-        end = time.monotonic() + seconds
+    def spin(duration: float) -> None:
+        end = time.monotonic() + duration
         while time.monotonic() < end:
             ex.spin_once(timeout_sec=0.01)
 
@@ -69,44 +69,36 @@ def main() -> None:
         while not fut.done() and time.monotonic() < end:
             ex.spin_once(timeout_sec=0.01)
 
-    try:
-        end = time.monotonic() + 60
-        while not ("sim" in diag and "ctl" in diag and client.service_is_ready()) and \
-                time.monotonic() < end:
-            ex.spin_once(timeout_sec=0.1)
-        spin(3.0)
-        quiet, busy, gaps_q, gaps_b, k = [], [], [], [], 0
-        for _ in range(args.rounds):
-            spin(1.1)  # a fresh diagnostics sample: the phase starts there
-            m0 = missed()
-            spin(args.seconds)
-            spin(1.1)
-            quiet.append((missed() - m0) / (args.seconds + 1.1))
-            gaps_q.append(float(diag["ctl"]["period_us_max"]))
-            m0 = missed()
-            t_end = time.monotonic() + args.seconds
-            while time.monotonic() < t_end:
-                switch(LAWS[k % len(LAWS)])
-                k += 1
-                spin(0.5)
-            spin(1.1)
-            busy.append((missed() - m0) / (args.seconds + 1.1))
-            gaps_b.append(float(diag["ctl"]["period_us_max"]))
-        per_switch = (np.mean(busy) - np.mean(quiet)) * (args.seconds + 1.1) / (args.seconds / 0.5)
-        print(f"{k} switches; missed periods per second without switches "
-              f"{np.round(quiet, 1).tolist()}, with a switch every 0.5 s "
-              f"{np.round(busy, 1).tolist()}: {per_switch:.2f} extra missed periods per switch")
-        print(f"longest period between states the controller saw, µs: quiet phases "
-              f"{np.round(gaps_q).tolist()}, switching phases {np.round(gaps_b).tolist()}; "
-              f"a parameter change held the step path at most "
-              f"{diag['ctl']['parameter_change_ms_max']} ms")
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
-        for p in procs:
-            p.terminate()
-        for p in procs:
-            p.wait(10)
+    end = time.monotonic() + 60
+    while not ("sim" in diag and "ctl" in diag and client.service_is_ready()) and \
+            time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.1)
+    spin(3.0)
+    quiet, busy, gaps_q, gaps_b, k = [], [], [], [], 0
+    for _ in range(rounds):
+        spin(1.1)  # a fresh diagnostics sample: the phase starts there
+        m0 = missed()
+        spin(seconds)
+        spin(1.1)
+        quiet.append((missed() - m0) / (seconds + 1.1))
+        gaps_q.append(float(diag["ctl"]["period_us_max"]))
+        m0 = missed()
+        t_end = time.monotonic() + seconds
+        while time.monotonic() < t_end:
+            switch(LAWS[k % len(LAWS)])
+            k += 1
+            spin(0.5)
+        spin(1.1)
+        busy.append((missed() - m0) / (seconds + 1.1))
+        gaps_b.append(float(diag["ctl"]["period_us_max"]))
+    per_switch = (np.mean(busy) - np.mean(quiet)) * (seconds + 1.1) / (seconds / 0.5)
+    print(f"{k} switches; missed periods per second without switches "
+          f"{np.round(quiet, 1).tolist()}, with a switch every 0.5 s "
+          f"{np.round(busy, 1).tolist()}: {per_switch:.2f} extra missed periods per switch")
+    print(f"longest period between states the controller saw, µs: quiet phases "
+          f"{np.round(gaps_q).tolist()}, switching phases {np.round(gaps_b).tolist()}; "
+          f"a parameter change held the step path at most "
+          f"{diag['ctl']['parameter_change_ms_max']} ms")
 
 
 if __name__ == "__main__":

@@ -190,4 +190,9 @@ def test_refused_scheduling_is_a_warning_naming_what_to_change_and_the_node_runs
             assert cpus == {frozenset(os.sched_getaffinity(0))}
         finally:
             popen.send_signal(2)
-            assert popen.wait(15) == 0
+            try:
+                code = popen.wait(15)
+            except subprocess.TimeoutExpired:  # never left running, even when it hangs
+                popen.kill()
+                code = popen.wait(5)
+            assert code == 0

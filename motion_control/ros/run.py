@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import time
@@ -91,8 +92,6 @@ def apply_scheduling(priority: int, cpu: int, log) -> list[str]:
     any) for every thread of this process (rclpy's and the middleware's too), as realtime_tools'
     configure_sched_fifo and set_thread_affinity do for one thread. What the system refuses is
     a warning through ``log`` naming what to change, never an error. Returns what was applied."""
-    import os
-
     applied = []
     tids = [int(t) for t in os.listdir("/proc/self/task")] if os.path.isdir("/proc/self/task") \
         else [0]

@@ -13,14 +13,16 @@ def _run(module: str) -> int:
     interrupted: list[int] = []
     previous = signal.signal(signal.SIGINT, lambda signum, frame: interrupted.append(signum))
     try:
-        main = importlib.import_module(module).main  # Ctrl-C now only sets the flag
-    finally:
-        signal.signal(signal.SIGINT, previous)
-    if interrupted:
-        return 130
-    try:
+        try:
+            main = importlib.import_module(module).main  # Ctrl-C now only sets the flag
+        finally:
+            signal.signal(signal.SIGINT, previous)
+        if interrupted:
+            return 130
         return main()
-    except KeyboardInterrupt:  # before the program's own handlers are in place
+    except KeyboardInterrupt:
+        # a Ctrl-C just as the default handler came back (seen: raised inside the restore
+        # itself, a traceback), or before the program's own handlers are in place
         return 130
 
 

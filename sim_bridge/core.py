@@ -2,8 +2,11 @@
 protocol around a pybullet World. The node (sim_bridge.node) publishes what this decides.
 
 ``lockstep``: state k is offered; the command answering it (its label names state k) steps
-the world and offers k + 1. The controller watchdog's ``safe_command`` never steps it: the
-state is offered again. Without any answer the state is re-offered, never stepped past.
+the world and offers k + 1. The first command of a run does not step: state 0 is offered once
+more, so the controller that answered sees the same state twice and knows the plant waits for
+it, and the answer to that re-offer (the same command) takes the first step. The controller
+watchdog's ``safe_command`` never steps it: the state is offered again. Without any answer the
+state is re-offered, never stepped past.
 ``realtime``: a thread steps at absolute deadlines with the last command held, zero torque
 after ``command_timeout``, the joints braked until the first command.
 """
@@ -119,6 +122,7 @@ class SimCore:
         self.steps_published = 0
         self._t_state_wall = 0.0
         self._answered = True
+        self._shown_twice = False  # lockstep: the first answer re-offers state 0 (``start``)
         self.latency_us: deque[float] = deque(maxlen=20000)
 
     def __repr__(self) -> str:
@@ -134,10 +138,10 @@ class SimCore:
             self.steps_published += 1
 
     def start(self) -> None:
-        """The first offer; lockstep offers it twice: a controller knows the plant waits."""
+        """The first offer. In lockstep the first answer re-offers it (``on_command``): the
+        controller that answered sees the state twice before the plant moves. (A duplicate sent
+        at once could reach a reader that matched between the two copies as one state.)"""
         self._offer(False)
-        if self.mode == "lockstep":
-            self._offer(True)
 
     def on_command(self, label: str, data) -> None:
         """A command (its layout label, its torques in ``joints`` order)."""
@@ -173,6 +177,10 @@ class SimCore:
             if self._timed_out:
                 self._timed_out = False
                 self.log.info("commands are back: lockstep resumes")
+            if not self._shown_twice:  # this controller has seen state 0 once: show it again
+                self._shown_twice = True
+                self._offer(True)
+                return
             self.world.step_checked(tau)
             self._offer(False)
 
@@ -187,9 +195,8 @@ class SimCore:
             self.log.warning(f"no command within lockstep_timeout = {self.lockstep_timeout} s: "
                              f"paused, offering the state again until a controller answers")
         self.reoffers += 1
-        if self.last_command is None:  # never answered: a fresh offer (latency counts from
-            self._offer(False)  # it), twice, as the first
-        self._offer(True)
+        # never answered: a fresh offer (latency counts from it), as the first
+        self._offer(self.last_command is not None)
 
     def tick_realtime(self) -> None:
         """One period: the last command held (zero after command_timeout), one step, state."""

@@ -48,25 +48,38 @@ def node():
     n.close()
 
 
-def test_lockstep_offers_its_first_state_twice_and_steps_only_on_the_answer(node):
+def started(n: Node) -> Node:
+    """Past the handshake: state 0 offered, answered, offered again and answered (1 step)."""
+    n.core.start()
+    n.answer()
+    n.answer()
+    return n
+
+
+def test_lockstep_shows_its_first_state_twice_and_steps_only_on_the_answer(node):
     node.core.start()
-    assert node.offers == [(0, False), (0, True)]  # twice: the plant waits for an answer
-    node.t += 5.0  # no answer for long: never stepped
+    assert node.offers == [(0, False)]
+    node.t += STARTUP_REOFFER * 0.5  # no answer for a while: never stepped
     assert node.world.steps == 0
-    node.answer()
+    node.answer([1.0] * 7)
+    # the first answer re-offers state 0: its controller sees the duplicate, knows the plant
+    # waits for it (a reader that matched between two copies sent at once would not)
+    assert node.world.steps == 0 and node.offers == [(0, False), (0, True)]
+    assert node.core.reoffers == 0 and node.core.late_answers == 0
+    node.answer([1.0] * 7)  # the answer to the re-offer: the same command takes the step
     assert node.world.steps == 1 and node.offers[-1] == (1_000_000, False)
+    node.answer()
+    assert node.world.steps == 2 and node.offers[-1] == (2_000_000, False)
 
 
 def test_a_late_answer_to_a_past_state_is_ignored(node):
-    node.core.start()
-    node.answer()
+    started(node)
     node.answer(stamp_ns=0)  # answers state 0 again, the sim is at state 1
     assert node.world.steps == 1 and node.core.late_answers == 1
 
 
 def test_the_watchdogs_safe_command_reoffers_the_state_and_never_steps(node):
-    node.core.start()
-    node.answer()
+    started(node)
     n = len(node.offers)
     node.core.on_command(SAFE_LABEL, [5.0] * 7)
     assert node.world.steps == 1 and node.core.reoffers == 1
@@ -77,10 +90,11 @@ def test_without_an_answer_the_state_is_reoffered_after_the_timeouts(node):
     node.core.start()
     node.t += STARTUP_REOFFER * 0.9
     node.core.check_lockstep()
-    assert len(node.offers) == 2  # not yet
+    assert len(node.offers) == 1  # not yet
     node.t += STARTUP_REOFFER * 0.2
-    node.core.check_lockstep()  # before any command: a fresh offer, twice
-    assert node.offers[2:] == [(0, False), (0, True)]
+    node.core.check_lockstep()  # before any command: a fresh offer, as the first
+    assert node.offers[1:] == [(0, False)]
+    node.answer()
     node.answer()
     node.t += node.core.lockstep_timeout + 0.1
     node.core.check_lockstep()  # a controller went quiet: warn, offer again, do not step
@@ -108,6 +122,8 @@ def test_wait_for_subscribers_holds_the_first_step_until_enough_readers():
         n.answer()
         assert n.world.steps == 0  # one reader: still waiting
         n.readers = 2
+        n.answer()
+        assert n.world.steps == 0 and n.offers[-1] == (0, True)  # the handshake's re-offer
         n.answer()
         assert n.world.steps == 1
     finally:

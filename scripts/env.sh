@@ -14,6 +14,8 @@ if [ ! -f "$_mc_stamp" ] || [ "$_mc_root/requirements.txt" -nt "$_mc_stamp" ] ||
   echo "[env] installing requirements.txt and motion_control into $_mc_venv" >&2
   "$_mc_venv/bin/python" -m pip install -q --disable-pip-version-check -r "$_mc_root/requirements.txt" || return 1
   "$_mc_venv/bin/python" -m pip install -q --disable-pip-version-check --no-deps -e "$_mc_root" || return 1
+  # the task laws' numba kernels into their on-disk cache, so no controller compiles at start
+  "$_mc_venv/bin/python" -m motion_control.core.warm >&2 || return 1
   touch "$_mc_stamp"
 fi
 export VIRTUAL_ENV="$_mc_venv"

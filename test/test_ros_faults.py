@@ -142,7 +142,12 @@ def test_killed_controller_means_zero_torque_and_a_new_one_takes_over_without_a_
     assert np.abs(q_fallen - Q0).max() > 0.05  # no torque: gravity moved it
     n_cmd = len(system.commands)
     new = system.start_controller()
-    system.probe.wait_for(lambda: len(system.commands) > n_cmd + 200, 30, "the new controller")
+    try:
+        system.probe.wait_for(lambda: len(system.commands) > n_cmd + 200, 30,
+                              "the new controller")
+    except AssertionError as exc:  # seen once in a full run: say what the controller did
+        raise AssertionError(f"{exc}; {len(system.commands) - n_cmd} commands; its log:\n"
+                             f"{new.output()[-3000:]}") from None
     # it holds the position it first saw (its log says which), not the old controller's hold
     import re
 

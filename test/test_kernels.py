@@ -1,0 +1,76 @@
+"""The compiled kernels against independent implementations: Pinocchio's log3 and quaternion,
+NumPy's inverse, solve and determinant (the laws' own tests check the physics)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from motion_control.core import kernels
+
+RNG = np.random.default_rng(5)
+
+
+def rotations():
+    """Random rotations, and ones near 0 and near π (log3's special branches)."""
+    for _ in range(200):
+        yield pin.exp3(RNG.normal(size=3))
+    for theta in (0.0, 1e-9, 1e-6, 1e-3, np.pi - 1e-1, np.pi - 1e-2, np.pi - 1e-5, np.pi):
+        axis = RNG.normal(size=3)
+        yield pin.exp3(axis / np.linalg.norm(axis) * theta)
+
+
+def test_log3_is_pinocchios():
+    for R in rotations():
+        np.testing.assert_allclose(kernels.log3(R), pin.log3(R), atol=1e-12)
+
+
+def test_quaternion_vector_is_pinocchios_on_the_hemisphere_w_ge_0():
+    for R in rotations():
+        quat = pin.Quaternion(R)
+        expected = np.array([quat.x, quat.y, quat.z]) * (1.0 if quat.w >= 0 else -1.0)
+        np.testing.assert_allclose(kernels.quaternion_vector(R), expected, atol=1e-12)
+
+
+def test_euler_rate_matrix_inverse_is_the_inverse():
+    for _ in range(50):
+        phi = np.array([RNG.uniform(-3, 3), RNG.uniform(-1.4, 1.4), RNG.uniform(-3, 3)])
+        np.testing.assert_allclose(kernels.euler_zyx_rate_matrix_inverse(phi),
+                                   np.linalg.inv(kernels.euler_zyx_rate_matrix(phi)), atol=1e-9)
+
+
+@pytest.mark.parametrize("n", [6, 7])
+def test_damped_solve_and_manipulability_are_numpys(n):
+    for _ in range(50):
+        J = RNG.normal(size=(6, n))
+        b = RNG.normal(size=6)
+        A = J @ J.T
+        w = np.sqrt(np.linalg.det(A))
+        x, w_k, lam2 = kernels.damped_solve(A, b, 0.0, 0.05)  # threshold 0: never damped
+        assert lam2 == 0.0 and w_k == pytest.approx(w, rel=1e-9)
+        np.testing.assert_allclose(x, np.linalg.solve(A, b), rtol=1e-8, atol=1e-10)
+        x, _, lam2 = kernels.damped_solve(A, b, 2 * w, 0.05)  # below the threshold: damped
+        assert lam2 == pytest.approx(0.05**2 * 0.25)
+        np.testing.assert_allclose(x, np.linalg.solve(A + lam2 * np.eye(6), b), rtol=1e-8,
+                                   atol=1e-10)
+
+
+def test_a_singular_matrix_has_manipulability_0_and_an_undamped_solve_is_not_finite():
+    J = np.zeros((6, 7))
+    J[:5, :5] = np.eye(5)  # rank 5
+    w, _, ok = kernels.manipulability(J @ J.T)
+    assert w == 0.0 and not ok
+    x, _, _ = kernels.damped_solve(J @ J.T, np.ones(6), 0.0, 0.05)
+    assert not np.isfinite(x).all()
+
+
+def test_products_are_numpys():
+    A, B, x = RNG.normal(size=(6, 7)), RNG.normal(size=(7, 7)), RNG.normal(size=7)
+    np.testing.assert_allclose(kernels.matvec(A, x), A @ x, atol=1e-12)
+    np.testing.assert_allclose(kernels.tmatvec(A, x[:6]), A.T @ x[:6], atol=1e-12)
+    np.testing.assert_allclose(kernels.a_at(A), A @ A.T, atol=1e-12)
+    np.testing.assert_allclose(kernels.a_b_at(A, B), A @ B @ A.T, atol=1e-11)
+    R, S = pin.exp3(RNG.normal(size=3)), pin.exp3(RNG.normal(size=3))
+    np.testing.assert_allclose(kernels.rt_mul(R, S), R.T @ S, atol=1e-12)
+

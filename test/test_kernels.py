@@ -74,3 +74,29 @@ def test_products_are_numpys():
     R, S = pin.exp3(RNG.normal(size=3)), pin.exp3(RNG.normal(size=3))
     np.testing.assert_allclose(kernels.rt_mul(R, S), R.T @ S, atol=1e-12)
 
+
+
+def test_numba_is_loaded_only_by_a_task_law():
+    """A process that runs joint laws never imports numba (0.2 s, ~60 MB); a task law does."""
+    code = """
+import sys
+import numpy as np
+from motion_control.core import settings
+from motion_control.core.laws import JOINT_LAWS
+from motion_control.core.model import RobotModel
+model = RobotModel.from_builtin("iiwa")
+q = settings.reference_configuration(model)
+for name in JOINT_LAWS:
+    law = settings.build(model, {"controller": name}, q, 0.001).law
+    law.torque(q, q * 0, q, q * 0, q * 0, 0.001)
+before = "numba" in sys.modules
+law = settings.build(model, {"controller": "task_inverse_dynamics"}, q, 0.001).law
+law.torque(q, q * 0, law.pose(q), np.zeros(6), np.zeros(6), 0.001)
+print(before, "numba" in sys.modules)
+"""
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120, check=True).stdout.split()
+    assert out == ["False", "True"], out

@@ -10,24 +10,63 @@ Jacobians J (6, n). Orientation representations are chosen by an integer ``code`
 OrientationRep's, motion_control.core.orientation): the formulas are in that module's
 docstrings and in each function's here.
 
-Compiled on first use and cached on disk beside this file (numba ``cache=True``; the
-environment script compiles them once at set-up): a cold compile of all of them takes ~10 s
-here, loading them from the cache ~0.3 s (README, "Benchmarks"). Linear algebra is written
-out: numba's own needs SciPy's LAPACK, and at these sizes loops are as fast.
+Compiled at the first call of any of them (numba is imported then: a process that runs only
+joint laws never loads it) and cached on disk beside this file (numba ``cache=True``; the
+environment script compiles them once at set-up, ``python -m motion_control.core.warm``): a
+cold compile of all of them takes 11–18 s here, loading them from the cache ~0.6 s (README,
+"Benchmarks"). Linear algebra is written out: numba's own needs SciPy's LAPACK, and at these
+sizes loops are as fast.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
-from numba import njit
 
 EULER1, EULER2, AXIS_EE, AXIS_BASE, QUAT_EE, QUAT_BASE = range(6)
 _TAYLOR3 = np.finfo(float).eps ** (1.0 / 3.0)  # where θ/sin θ is 1 to rounding
 
-# error_model="numpy": 1/0 is inf, as in NumPy (the control loop refuses a non-finite torque)
-jit = njit(cache=True, nogil=True, error_model="numpy")
+_SOURCES: dict[str, Callable] = {}  # every kernel's Python source function, by name
+_compiled = False
+
+
+class _Kernel:
+    """A kernel before numba is loaded: its first call compiles (or loads from the cache) every
+    kernel, replacing these placeholders in this module by numba's dispatchers, and calls it.
+    Processes that never run a task law never import numba (0.2 s and ~60 MB)."""
+
+    def __init__(self, f: Callable) -> None:
+        self.__name__, self.__doc__, self.__wrapped__ = f.__name__, f.__doc__, f
+
+    def __repr__(self) -> str:
+        return f"<kernel {self.__name__} (not compiled yet)>"
+
+    def __call__(self, *args):
+        compile_all()
+        return globals()[self.__name__](*args)
+
+
+def jit(f: Callable) -> _Kernel:
+    """Declare ``f`` a kernel (compiled by ``compile_all``)."""
+    _SOURCES[f.__name__] = f
+    return _Kernel(f)
+
+
+def compile_all() -> None:
+    """Import numba and make every kernel a compiled function (cached on disk beside this
+    file). error_model="numpy": 1/0 is inf, as in NumPy (the control loop refuses a
+    non-finite torque)."""
+    global _compiled
+    if _compiled:
+        return
+    from numba import njit
+
+    g = globals()
+    for name, f in _SOURCES.items():
+        g[name] = njit(cache=True, nogil=True, error_model="numpy")(f)
+    _compiled = True
 
 
 # ---------------------------------------------------------------- small linear algebra

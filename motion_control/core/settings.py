@@ -196,7 +196,7 @@ def task_config(model: RobotModel, v: Mapping[str, Any], name: str,
     task.kp, task.kv entries left at 0 are derived: for the task inverse-dynamics laws
     K_p = ω², K_v = 2ζω; for task_pd_gravity K_p = ω² Λ̄, K_v = 2ζω Λ̄ with
     Λ̄_i = 1/(J_a M⁻¹ J_aᵀ)_ii at q, the inertia task axis i moves when the others are free
-    (kg, kg m²; finite at singularities).
+    (kg, kg m²; finite at singularities); for a joint law, which uses none, K_p = ω², K_v = 2ζω.
     """
     q = reference_configuration(model) if q is None else q
     derived = set() if derived is None else derived
@@ -210,7 +210,9 @@ def task_config(model: RobotModel, v: Mapping[str, Any], name: str,
     omega = per_joint("task.natural_frequency", omega_v, TASK_DIM)
     zeta = per_joint("task.damping_ratio", zeta_v, TASK_DIM)
     use_omega = name in USES_NATURAL_FREQUENCY and np.all(omega > 0)
-    if use_omega or model.n < TASK_DIM:  # fewer than 6 joints: no task law can run anyway
+    # fewer than 6 joints: no task law can run anyway; a joint law uses no task gain (a switch
+    # to a task law derives them again, at the configuration of the switch)
+    if use_omega or model.n < TASK_DIM or law_class(name).space != "task":
         dkp, dkv = omega**2, 2.0 * zeta * omega
     else:
         lam = task_inertia_diagonal(model, frame, orientation, q)

@@ -17,18 +17,18 @@ import math
 import numpy as np
 import pinocchio as pin
 
-from motion_control.core.kernels import (  # noqa: F401 - compiled; re-exported here
-    cross,
-    euler_zyx,
-    euler_zyx_rate_matrix,
-    euler_zyx_rate_matrix_dot,
-    euler_zyx_rates,
-    log3,
-    manipulability_damping,
-    motion_cross,
-    quaternion_vector,
-    wrap_angle,
-)
+from motion_control.core import kernels
+
+#: compiled (motion_control.core.kernels), and importable from here
+COMPILED = ("cross", "euler_zyx", "euler_zyx_rate_matrix", "euler_zyx_rate_matrix_dot",
+            "euler_zyx_rates", "log3", "manipulability_damping", "motion_cross",
+            "quaternion_vector", "wrap_angle")
+
+
+def __getattr__(name: str):
+    if name in COMPILED:  # looked up at each import: the compiled function once it exists
+        return getattr(kernels, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def rotation_zyx(phi: np.ndarray) -> np.ndarray:
@@ -56,6 +56,7 @@ def so3_right_jacobian_dot(r: np.ndarray, rdot: np.ndarray) -> np.ndarray:
         da = (theta * s - 2.0 * (1.0 - c)) / theta**3 * dtheta
         db = (theta * (1.0 - c) - 3.0 * (theta - s)) / theta**4 * dtheta
         b = (theta - s) / theta**3
+    cross = kernels.cross
     rxd = cross(r, rdot)
     return -da * rxd + db * cross(r, rxd) + b * cross(rdot, rxd)
 
@@ -63,19 +64,19 @@ def so3_right_jacobian_dot(r: np.ndarray, rdot: np.ndarray) -> np.ndarray:
 def error_euler_zyx(R: np.ndarray, R_d: np.ndarray, method: int = 1) -> np.ndarray:
     """Method 1: e_R = φ(R_d) − φ(R) (wrapped); method 2: e_R = φ(Rᵀ R_d)."""
     if method == 1:
-        return wrap_angle(euler_zyx(R_d) - euler_zyx(R))
-    return euler_zyx(R.T @ R_d)
+        return kernels.wrap_angle(kernels.euler_zyx(R_d) - kernels.euler_zyx(R))
+    return kernels.euler_zyx(R.T @ R_d)
 
 
 def error_axis_angle(R: np.ndarray, R_d: np.ndarray, frame: str = "ee") -> np.ndarray:
     """e_R = log(Rᵀ R_d) = θ ω̂ in the EE frame, or R θ ω̂ in the base frame."""
-    e = log3(R.T.dot(R_d))
+    e = kernels.log3(R.T.dot(R_d))
     return e if frame == "ee" else R.dot(e)
 
 
 def error_quaternion(R: np.ndarray, R_d: np.ndarray, frame: str = "ee") -> np.ndarray:
     """e_R = sin(θ/2) ω̂, the vector part of quat(Rᵀ R_d) with w ≥ 0, (EE frame) or R times it."""
-    v = quaternion_vector(R.T.dot(R_d))
+    v = kernels.quaternion_vector(R.T.dot(R_d))
     return v if frame == "ee" else R.dot(v)
 
 

@@ -100,3 +100,42 @@ print(before, "numba" in sys.modules)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=120, check=True).stdout.split()
     assert out == ["False", "True"], out
+
+
+def test_after_load_a_task_law_step_loads_nothing_more():
+    """The controller node calls warm.load(model) at start: afterwards a switch to any task law
+    (here built as the controller builds it, at the arm's configuration, with a moving
+    reference) runs code already in the process, no new compiled specialization."""
+    code = """
+import numpy as np
+from motion_control.core import kernels, settings
+from motion_control.core.laws import TASK_LAWS
+from motion_control.core.model import RobotModel
+from motion_control.core.task_trajectory import TaskPoint, TaskReference
+from motion_control.core.warm import load
+model = RobotModel.from_builtin("panda")
+load(model)
+steps = ("task_inverse_dynamics_acceleration", "task_pd_gravity_torque",
+         "se3_inverse_dynamics_torque")
+before = {k: len(getattr(kernels, k).signatures) for k in steps}
+q = settings.reference_configuration(model) + 0.05
+for name in TASK_LAWS:
+    law = settings.build(model, {"controller": name, "orientation_error": "euler_zyx"}, q,
+                         0.001).law
+    T = law.pose(q)
+    ref = TaskReference(T)
+    quat = T.rotation  # the same orientation, 5 cm away, in 1 s
+    import pinocchio as pin
+    xyzw = pin.Quaternion(quat).coeffs()
+    ref.start([TaskPoint(T.translation + 0.05, xyzw, time_from_start=1.0)], 0.0, 0.0)
+    T_d, V_d, A_d = ref.sample(0.5)
+    law.torque(q, np.full(model.n, 0.1), T_d, V_d, A_d, 0.001)
+print(before == {k: len(getattr(kernels, k).signatures) for k in steps}, min(before.values()))
+"""
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert out.stdout.split() == ["True", "1"], out.stdout

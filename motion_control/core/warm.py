@@ -1,6 +1,10 @@
-"""Compile the task laws' kernels (motion_control.core.kernels) into numba's on-disk cache:
-every task law, every orientation error, on a 7-DoF and a 6-DoF arm, one step each. The
-environment script runs it once after installing, so no controller compiles at start.
+"""The task laws' kernels (motion_control.core.kernels) off the step path.
+
+``warm()`` compiles them into numba's on-disk cache: every task law, every orientation error,
+on a 7-DoF and a 6-DoF arm, one step each. The environment script runs it once after
+installing. ``load(model)`` loads them from that cache into this process: the controller node
+calls it at start, so a later switch to a task law never imports numba or loads machine code
+in the loop (~0.3–0.5 s the first time in a process, measured).
 
 Run: python -m motion_control.core.warm   (prints the seconds it took)
 """
@@ -10,6 +14,27 @@ from __future__ import annotations
 import time
 
 import numpy as np
+
+
+def load(model) -> float:
+    """Import numba and step each task law once on ``model`` (a RobotModel) at its reference
+    configuration with the default settings, so their kernels are in this process; the
+    seconds it took. A model no task law can run (fewer than 6 joints, no default frame) loads
+    only numba."""
+    from motion_control.core import kernels, settings
+    from motion_control.core.errors import MotionControlError
+    from motion_control.core.laws import TASK_LAWS
+
+    t0 = time.perf_counter()
+    kernels.compile_all()
+    q = settings.reference_configuration(model)
+    for name in TASK_LAWS:
+        try:
+            law = settings.build(model, {"controller": name}).law
+        except MotionControlError:
+            break
+        law.torque(q, np.zeros(model.n), law.pose(q), np.zeros(6), np.zeros(6), 0.001)
+    return time.perf_counter() - t0
 
 
 def warm() -> float:

@@ -10,12 +10,12 @@ Jacobians J (6, n). Orientation representations are chosen by an integer ``code`
 OrientationRep's, motion_control.core.orientation): the formulas are in that module's
 docstrings and in each function's here.
 
-Compiled at the first call of any of them (numba is imported then: the controller node does it
-at start, motion_control.core.warm.load; the sim and the tools never load numba) and cached on disk beside this file (numba ``cache=True``; the
-environment script compiles them once at set-up, ``python -m motion_control.core.warm``): a
-cold compile of all of them takes 11–18 s here, loading them from the cache ~0.6 s (README,
-"Benchmarks"). Linear algebra is written out: numba's own needs SciPy's LAPACK, and at these
-sizes loops are as fast.
+Compiled at the first call of any of them, when numba is imported: the controller node does it
+at start (motion_control.core.warm.load); the sim and the tools never load numba. Cached on disk
+beside this file (numba ``cache=True``); the environment script compiles them once at set-up
+(``python -m motion_control.core.warm``): a cold compile of all of them takes 11–18 s here,
+loading them from the cache ~0.4 s (README, "Benchmarks"). Linear algebra is written out:
+numba's own needs SciPy's LAPACK, and at these sizes loops are as fast.
 """
 
 from __future__ import annotations

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import sys
@@ -149,6 +150,16 @@ class StopSignals:
             signal.signal(sig, handler)
 
 
+def freeze_startup_objects() -> None:
+    """Collect once, then move every object alive (modules, the model, numba's registries) out
+    of the garbage collector's sight (gc.freeze): a full collection in the loop then visits only
+    what the run allocates. Measured in a controller process: a full collection took 25–30 ms
+    with the task-law kernels loaded (11 ms without), ~0.001 ms after the freeze; under load
+    such pauses starved a realtime sim past its 0.1 s command timeout."""
+    gc.collect()
+    gc.freeze()
+
+
 def run(factories: Sequence[Callable[[], Node]], args: Sequence[str] | None = None,
         executor: str = "events") -> int:
     """Init rclpy with ``args`` (sys.argv: --ros-args), build nodes, spin until SIGINT or
@@ -171,6 +182,7 @@ def run(factories: Sequence[Callable[[], Node]], args: Sequence[str] | None = No
                 if stop.requested:
                     break
             errors: list[float] = []
+            freeze_startup_objects()
             paced = next((n for n in nodes if getattr(n, "next_deadline", lambda: None)()
                           is not None), None)
             while rclpy.ok() and not stop.requested:

@@ -25,14 +25,9 @@ def test_two_robots_in_two_namespaces_do_not_cross_talk(tmp_path):
         probe.node.create_subscription(JointState, f"/{ns}/joint_states", states[ns].append, 100)
         pubs[ns] = probe.node.create_publisher(JointTrajectory,
                                                f"/{ns}/motion_controller/joint_trajectory", 10)
-    # realtime (two lockstep loops racing on 2 cores starve the probe), at 250 Hz: two robots at
-    # 1 kHz are four processes needing ~1.75 of the 2 cores (bench_realtime.py: ~870 µs of CPU
-    # per step and robot) plus the probe's 2,000 states/s, and any burst left the sims without
-    # commands for 0.1 s (zero torque) until the guard tripped: 2 failures in 35 runs at 1 kHz,
-    # 0 in 20 at 250 Hz. Namespacing does not depend on the rate.
+    # realtime: two robots at 1 kHz each (two lockstep loops racing on 2 cores starve the probe)
     procs = [session.start(name, "--ros-args", "--params-file", str(IIWA), "-r", f"__ns:=/{ns}",
-                           "-p", "publish_clock:=false", "-p", "mode:=realtime",
-                           "-p", "time_step:=0.004", "-p", "loop_period:=0.004")
+                           "-p", "publish_clock:=false", "-p", "mode:=realtime")
              for ns in states for name in ("sim", "controller")]
     goals = {"left": Q0 + 0.2, "right": Q0 - 0.2}
     with session:

@@ -187,10 +187,11 @@ class SimCore:
     def check_lockstep(self) -> None:
         """Lockstep timer: no answer for a while → offer the state again (never step)."""
         since = self.awaiting_since
-        wait = STARTUP_REOFFER if self.last_command is None else self.lockstep_timeout
+        started = self.world.steps > 0  # past the handshake: a controller went quiet
+        wait = self.lockstep_timeout if started else STARTUP_REOFFER
         if since is None or self.clock() - since < wait:
             return
-        if self.last_command is not None and not self._timed_out:
+        if started and not self._timed_out:
             self._timed_out = True
             self.log.warning(f"no command within lockstep_timeout = {self.lockstep_timeout} s: "
                              f"paused, offering the state again until a controller answers")

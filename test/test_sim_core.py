@@ -106,6 +106,18 @@ def test_without_an_answer_the_state_is_reoffered_after_the_timeouts(node):
         node.log.lines
 
 
+def test_a_lost_answer_to_the_handshakes_reoffer_is_offered_again_at_the_startup_pace(node):
+    node.core.start()
+    node.answer()  # the first answer: state 0 offered again, not stepped
+    n = len(node.offers)
+    node.t += STARTUP_REOFFER * 1.1
+    node.core.check_lockstep()  # that answer was lost: offered again after 0.5 s, no warning
+    assert node.offers[n:] == [(0, True)] and node.world.steps == 0
+    assert not any(lv == "warning" for lv, _ in node.log.lines)
+    node.answer()
+    assert node.world.steps == 1
+
+
 @pytest.mark.parametrize("data", [[], [1.0] * 3, [float("nan")] * 7, [1.0] * 70])
 def test_a_bad_command_is_rejected_and_never_applied(node, data):
     node.core.start()

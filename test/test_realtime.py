@@ -74,6 +74,50 @@ def test_the_realtime_sim_steps_on_the_spinning_thread_at_its_deadlines():
         rclpy.try_shutdown(context=ctx)
 
 
+class _AlwaysLate:
+    """A paced node that is always behind: its deadline is always past."""
+
+    def __init__(self) -> None:
+        self.steps = 0
+
+    def next_deadline(self) -> float:
+        return time.perf_counter() - 1.0
+
+    def on_deadline(self) -> None:
+        self.steps += 1
+
+
+def test_a_loop_that_stays_late_still_serves_its_callbacks():
+    """A realtime loop that cannot catch up (a loaded machine) keeps taking the commands that
+    arrive: each late step first serves a ready callback. Stepping alone starved them: the
+    sim held no command for 0.1 s and zeroed the torque while its controller was alive."""
+    from std_msgs.msg import Float64MultiArray
+
+    ctx = _context()
+    node = rclpy.create_node("late", context=ctx)
+    got: list[float] = []
+    node.create_subscription(Float64MultiArray, "cmd", lambda m: got.append(m.data[0]), 10)
+    pub = node.create_publisher(Float64MultiArray, "cmd", 10)
+    ex = make_executor("events", ctx)
+    ex.add_node(node)
+    paced = _AlwaysLate()
+    try:
+        end = time.monotonic() + 10
+        while not pub.get_subscription_count() and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+        for k in range(1, 21):
+            pub.publish(Float64MultiArray(data=[float(k)]))
+            end = time.monotonic() + 2.0
+            while len(got) < k and time.monotonic() < end:
+                spin_once_paced(ex, paced)
+        assert got == [float(k) for k in range(1, 21)], got
+        assert paced.steps >= 20  # and it stepped at every turn
+    finally:
+        ex.shutdown(timeout_sec=1.0)
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
 def test_by_default_the_monitor_topics_carry_every_tenth_command():
     """~/reference and ~/error at a tenth of the state rate (monitor_every = 10), each stamped
     with the state it answers; the command answers every state."""

@@ -76,8 +76,9 @@ def spin_once_paced(executor, paced: Node | None = None) -> None:
     """One turn of the spin loop: serve one callback (at most SPIN_TIMEOUT s of waiting); with
     ``paced``, a node stepping at deadlines (the realtime sim: ``next_deadline()``, a
     time.perf_counter() value, and ``on_deadline()``), wait at most up to its deadline and
-    step it once due. Callbacks and steps share this one thread and one clock: no thread
-    contends for the GIL, no timer fires early."""
+    step it once due, after serving one callback that is ready (a late loop still takes its
+    commands). Callbacks and steps share this one thread and one clock: no thread contends
+    for the GIL, no timer fires early."""
     if paced is None:
         executor.spin_once(timeout_sec=SPIN_TIMEOUT)
         return
@@ -85,6 +86,10 @@ def spin_once_paced(executor, paced: Node | None = None) -> None:
     if delay > 0:
         executor.spin_once(timeout_sec=min(delay, SPIN_TIMEOUT))
     else:
+        # late: first whatever callback is ready (without waiting), then the step. Stepping
+        # alone while behind starved the callbacks: a sim that stayed late on a loaded machine
+        # took no command for 0.1 s and zeroed the torque with its controller alive.
+        executor.spin_once(timeout_sec=0.0)
         paced.on_deadline()
 
 

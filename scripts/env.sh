@@ -1,6 +1,7 @@
 # Source this file: creates .venv from requirements.txt if it is missing or stale, installs
-# this package into it (editable), and exports AMENT_PREFIX_PATH so rclpy finds the ament
-# index and the message definitions under .venv/share.
+# this package into it (editable), builds control_msgs into it when no control_msgs is
+# importable (scripts/build_interfaces.sh), and exports AMENT_PREFIX_PATH so rclpy finds the
+# ament index and the message definitions under .venv/share.
 _mc_root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 _mc_venv="${MC_VENV:-$_mc_root/.venv}"
 _mc_stamp="$_mc_venv/.mc-installed"
@@ -16,6 +17,9 @@ if [ ! -f "$_mc_stamp" ] || [ "$_mc_root/requirements.txt" -nt "$_mc_stamp" ] ||
   "$_mc_venv/bin/python" -m pip install -q --disable-pip-version-check --no-deps -e "$_mc_root" || return 1
   touch "$_mc_stamp"
 fi
+# control_msgs: the machine's own if the venv imports one, else built from interfaces/ (once;
+# a stamp says when the build is current)
+MC_VENV="$_mc_venv" bash "$_mc_root/scripts/build_interfaces.sh" --if-needed || return 1
 export VIRTUAL_ENV="$_mc_venv"
 export PATH="$_mc_venv/bin:$PATH"
 export AMENT_PREFIX_PATH="$_mc_venv${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}"

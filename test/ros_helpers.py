@@ -74,12 +74,14 @@ def kill_all() -> None:
 class Proc:
     """A console script started with --ros-args; stop() ends it (SIGINT, then SIGKILL)."""
 
-    def __init__(self, name: str, args: list[str], domain: int, log_dir: Path) -> None:
+    def __init__(self, name: str, args: list[str], domain: int, log_dir: Path,
+                 env: dict[str, str] | None = None) -> None:
         self.name = name
         self.log = log_dir / f"{name}-{time.monotonic_ns()}.log"
         self._fh = open(self.log, "w")  # noqa: SIM115 - closed in stop()
         self.killed = False  # stopped by the test with SIGKILL (a -9 exit is then expected)
-        self.popen = subprocess.Popen([str(BIN / name), *args], env=ros_env(domain),
+        self.popen = subprocess.Popen([str(BIN / name), *args],
+                                      env={**ros_env(domain), **(env or {})},
                                       stdout=self._fh, stderr=subprocess.STDOUT,
                                       start_new_session=True)
         ALL.append(self)
@@ -159,8 +161,9 @@ def stamp(msg) -> float:
 class System:
     """sim + controller processes and a probe that records what they publish."""
 
-    def __init__(self, tmp_path, sim_args=(), ctl_args=(), start=True, params=None):
+    def __init__(self, tmp_path, sim_args=(), ctl_args=(), start=True, params=None, env=None):
         self.params = IIWA if params is None else params  # a params file for both nodes
+        self.env = env  # extra environment of the processes
         self.domain = fresh_domain()
         self.tmp = tmp_path
         self.probe = Probe(self.domain)
@@ -213,7 +216,7 @@ class System:
 
     def start_sim(self, *args):
         p = Proc("sim", ["--ros-args", "--params-file", str(self.params), *args], self.domain,
-                 self.tmp)
+                 self.tmp, self.env)
         self.procs.append(p)
         return p
 
@@ -221,7 +224,8 @@ class System:
         # the tests compare each command with its own reference and error: all of them (the
         # default, monitor_every 10, publishes every 10th; test_monitor_default checks that)
         p = Proc("controller", ["--ros-args", "--params-file", str(self.params),
-                                "-p", "monitor_every:=1", *args], self.domain, self.tmp)
+                                "-p", "monitor_every:=1", *args], self.domain, self.tmp,
+                 self.env)
         self.procs.append(p)
         return p
 

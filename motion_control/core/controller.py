@@ -25,6 +25,18 @@ import pinocchio as pin
 
 from motion_control.core import ik, parameters, settings
 from motion_control.core.errors import MotionControlError, StateError, TrajectoryError
+from motion_control.core.follow import (
+    CANCELED,
+    INVALID_GOAL,
+    PATH_TOLERANCE_VIOLATED,
+    PREEMPTED,
+    SUCCESSFUL,
+    GoalMonitor,
+    Outcome,
+    default_tolerances,
+    goal_tolerances,
+    refusal_code,
+)
 from motion_control.core.loop import ControlLoop, check_state
 from motion_control.core.method1 import Method1
 from motion_control.core.model import RobotModel
@@ -139,6 +151,17 @@ class ControllerCore:
         parameters.check_all(parameters.NODE, node)
         self.state_timeout = float(node["state_timeout"])
         self.monitor_every = int(node["monitor_every"])
+        #: FollowJointTrajectory: its parameters, the active goal, and how the last one ended
+        self._follow_params = parameters.FOLLOW + parameters.joint_constraints(model.joint_names)
+        follow = {**parameters.defaults(self._follow_params),
+                  **{k: v for k, v in given.items() if k.startswith("constraints.")}}
+        parameters.check_all(self._follow_params, follow)
+        self._follow = follow
+        self.goal: GoalMonitor | None = None
+        self.goal_outcome: Outcome | None = None
+        #: called with the Outcome when the active goal ends (the node ends its goal handle)
+        self.on_goal_end: Callable[[Outcome], None] | None = None
+        self.refusal: MotionControlError | None = None  # why the last input was refused
         self._values = {k: given.get(k, d) for k, d in settings.DEFAULTS.items()}
         built = settings.build(model, self._values)
         self.loop = ControlLoop(built.law, built.effort_limit)
@@ -179,7 +202,8 @@ class ControllerCore:
         self.stats = {"states": 0, "states_rejected": 0, "trajectories": 0,
                       "trajectories_rejected": 0, "targets": 0, "targets_rejected": 0,
                       "commands": 0, "safe_commands": 0, "guard_trips": 0, "pauses": 0,
-                      "reoffers": 0}
+                      "reoffers": 0, "goals_succeeded": 0, "goals_aborted": 0,
+                      "goals_canceled": 0}
 
     def __repr__(self) -> str:
         return (f"ControllerCore({self.model.name}, {self.loop.law.name}, "
@@ -207,6 +231,13 @@ class ControllerCore:
                 if p is not None and p.read_only:
                     raise MotionControlError(f"{name} is read-only: it is set at start")
             parameters.check_all(parameters.NODE, changes)
+            parameters.check_all(self._follow_params, changes)
+            unknown = [k for k in changes if k.startswith("constraints.")
+                       and k not in {p.name for p in self._follow_params}]
+            if unknown:
+                raise MotionControlError(f"{unknown[0]}: no such parameter; per-joint "
+                                         f"constraints are constraints.<joint>.trajectory and "
+                                         f".goal for the joints {self.model.joint_names}")
             law_changes = {k: v for k, v in changes.items() if k in settings.DEFAULTS}
             built = None
             if law_changes:
@@ -218,8 +249,12 @@ class ControllerCore:
             return str(exc)
         self.state_timeout = float(changes.get("state_timeout", self.state_timeout))
         self.monitor_every = int(changes.get("monitor_every", self.monitor_every))
+        self._follow.update({k: v for k, v in changes.items() if k in self._follow})
         if built is None:
             return None
+        if built.law.space == "task" and self.goal is not None:
+            self._end_goal(Outcome("aborted", INVALID_GOAL, f"Aborted: the controller switched "
+                                   f"to the task-space law {built.law.name}"))
         old = self.loop.law
         self._values.update(law_changes)
         self._built = built  # first: hold() takes the new task_frame
@@ -267,6 +302,9 @@ class ControllerCore:
                                                     np.ones(n))["kv"]
         self.log.error(f"safe hold (gravity and joint damping): {reason}; send a trajectory or "
                        f"target, or set a parameter, to resume")
+        if self.goal is not None:
+            self._end_goal(Outcome("aborted", PATH_TOLERANCE_VIOLATED,
+                                   f"Aborted: the arm cannot follow: {reason}"))
 
     def _clear_trip(self, why: str, hold: bool = True) -> None:
         """Leave the safe hold: the reference from the measured configuration (``hold``; a new
@@ -338,6 +376,8 @@ class ControllerCore:
         self.command = tau if self._out_identity else tau[self.out]  # tau is the step's own
         self._t_prev = self.t_last = t
         self.q, self.v = q, v
+        if self.goal is not None:
+            self._judge_goal(t, q, v)
         self._last_valid_wall = self.clock()
         self.stats["states"] += 1
         self.stats["commands"] += 1
@@ -418,6 +458,9 @@ class ControllerCore:
         return self.model.frame_placement(q, self._built.task.frame)
 
     def _begin(self, q: np.ndarray, why: str) -> None:
+        if self.goal is not None:
+            self._end_goal(Outcome("aborted", INVALID_GOAL, f"Aborted: {why}: the controller "
+                                   f"started again, holding where the arm is"))
         """(Re)start: hold the measured position, integrators at zero."""
         self.hold(q)
         self.loop.law.hold_posture(q)
@@ -444,6 +487,7 @@ class ControllerCore:
                 self.reference.hold_at(self.q)
             traj = self.reference.start(joint_names, points, start, now)
         except MotionControlError as exc:
+            self.refusal = exc
             return self.reject_trajectory(str(exc))
         return self._accepted("trajectory", f"{len(points)} points for {len(traj.indices)} "
                               f"joints, {traj.fields} segments, until t = {traj.end_time:.3f} s")
@@ -455,6 +499,67 @@ class ControllerCore:
             self._clear_trip(f"a new {what}", hold=False)
         self.outcome = f"{what} accepted: {details}"
         self.log.info(self.outcome)
+        if self.goal is not None and self.reference is not None:
+            # an active goal now follows this motion, as JTC's goal does a topic trajectory
+            self.goal.end_time = self.reference.end_time
+
+    # ------------------------------------------------------------------ FollowJointTrajectory
+    def on_goal(self, joint_names: Sequence[str], points: Sequence[Point], stamp: float = 0.0,
+                path: Sequence[tuple[str, float, float, float]] = (),
+                goal: Sequence[tuple[str, float, float, float]] = (),
+                goal_time: float = 0.0) -> tuple[int, str] | None:
+        """A FollowJointTrajectory goal: None when it runs (an active goal it replaces ends
+        aborted, in JTC's words), else (error_code, reason): refused for the reasons
+        ~/joint_trajectory gives, or for its tolerances; then nothing changed and an active
+        goal goes on. path, goal: JointTolerance entries (name, position, velocity,
+        acceleration); goal_time: goal_time_tolerance (s, 0: the parameter's)."""
+        try:
+            tol = goal_tolerances(default_tolerances(self._follow, self.model.joint_names),
+                                  self.model.joint_names, path, goal, goal_time)
+        except MotionControlError as exc:
+            return refusal_code(exc, False), self.reject_trajectory(str(exc))
+        self.refusal = None
+        reason = self.on_trajectory(joint_names, points, stamp)
+        if reason is not None:
+            if self.refusal is None:
+                return INVALID_GOAL, reason
+            return refusal_code(self.refusal, stamp != 0.0), reason
+        if self.goal is not None:
+            self._end_goal(Outcome("aborted", INVALID_GOAL, PREEMPTED))
+        self.goal = GoalMonitor(tol, self.model.joint_names, self.reference.end_time)
+        self.goal_outcome = None
+        return None
+
+    def cancel_goal(self) -> None:
+        """Cancel the active goal: the arm holds the position it has, as JTC's does."""
+        if self.goal is None:
+            return
+        self.log.info(CANCELED)
+        if self.reference is not None and self.q is not None:
+            self.reference.hold_at(self.q)
+        self._end_goal(Outcome("canceled", SUCCESSFUL, ""))
+
+    def _judge_goal(self, t: float, q: np.ndarray, v: np.ndarray) -> None:
+        """The active goal at this state: ended when it succeeds or aborts (an abort holds
+        the position the arm has)."""
+        if self.tripped is not None:
+            return  # _trip ended it
+        outcome = self.goal.step(t, self.q_d, q, self.v_d, v)
+        if outcome is None:
+            return
+        if outcome.status == "aborted":
+            self.reference.hold_at(q)
+            self.log.warning(outcome.text)
+        else:
+            self.log.info(outcome.text)
+        self._end_goal(outcome)
+
+    def _end_goal(self, outcome: Outcome) -> None:
+        self.goal = None
+        self.goal_outcome = outcome
+        self.stats[f"goals_{outcome.status}"] += 1
+        if self.on_goal_end is not None:
+            self.on_goal_end(outcome)
 
     @property
     def method1(self) -> bool:

@@ -25,5 +25,15 @@ class TrajectoryError(MotionControlError):
     """A trajectory is malformed; it is rejected whole."""
 
 
+class JointNamesError(TrajectoryError):
+    """A trajectory's joint names: none, duplicated, or not the controller's
+    (FollowJointTrajectory's INVALID_JOINTS)."""
+
+
+class PastTrajectoryError(TrajectoryError):
+    """Every point of a trajectory lies in the past (with a stamp: FollowJointTrajectory's
+    OLD_HEADER_TIMESTAMP)."""
+
+
 class SettingsError(MotionControlError):
     """A parameter value of the wrong type or meaning."""

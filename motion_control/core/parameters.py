@@ -225,7 +225,40 @@ NODE: tuple[Param, ...] = (
     *SCHEDULING,
 )
 
-CONTROLLER: tuple[Param, ...] = MODEL + LAW + NODE
+#: FollowJointTrajectory's defaults, named and read as joint_trajectory_controller's (with the
+#: per-joint ``constraints.<joint>.trajectory`` and ``.goal`` of ``joint_constraints``)
+FOLLOW: tuple[Param, ...] = (
+    Param("constraints.stopped_velocity_tolerance", "double", 0.01,
+          "FollowJointTrajectory: at the trajectory's end, every joint's velocity error must "
+          "be below this for the goal to succeed (0: not checked)", "rad/s", low=0.0),
+    Param("constraints.goal_time", "double", 0.0,
+          "FollowJointTrajectory: how long after the trajectory's end the goal tolerances may "
+          "take before the goal aborts (GOAL_TOLERANCE_VIOLATED); 0: no limit, as JTC's",
+          "s", low=0.0),
+    Param("action_monitor_rate", "double", 20.0,
+          "FollowJointTrajectory: feedback messages per second of an active goal (JTC's "
+          "action_monitor_rate)", "Hz", low=0.0, low_open=True, read_only=True),
+)
+
+
+def joint_constraints(joint_names: Iterable[str]) -> tuple[Param, ...]:
+    """``constraints.<joint>.trajectory`` and ``constraints.<joint>.goal`` for each joint, as
+    joint_trajectory_controller declares them: position tolerances of a FollowJointTrajectory
+    goal while it runs and at its end (0: not checked)."""
+    out: list[Param] = []
+    for j in joint_names:
+        out.append(Param(f"constraints.{j}.trajectory", "double", 0.0,
+                         f"FollowJointTrajectory: |position error| of {j} allowed while the "
+                         f"trajectory runs (beyond: PATH_TOLERANCE_VIOLATED, the arm holds); "
+                         f"0: not checked", "rad", low=0.0))
+        out.append(Param(f"constraints.{j}.goal", "double", 0.0,
+                         f"FollowJointTrajectory: |position error| of {j} allowed at the "
+                         f"trajectory's end for the goal to succeed; 0: not checked", "rad",
+                         low=0.0))
+    return tuple(out)
+
+
+CONTROLLER: tuple[Param, ...] = MODEL + LAW + NODE + FOLLOW
 BY_NAME: dict[str, Param] = {p.name: p for p in CONTROLLER}
 
 

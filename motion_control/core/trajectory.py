@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from motion_control.core.errors import TrajectoryError
+from motion_control.core.errors import JointNamesError, PastTrajectoryError, TrajectoryError
 
 
 @dataclass(frozen=True)
@@ -106,15 +106,16 @@ def validate(joint_names: Sequence[str], points: Sequence[Point],
     """
     names = list(joint_names)
     if not names:
-        raise TrajectoryError("trajectory has no joint names")
+        raise JointNamesError("trajectory has no joint names")
     if not points:
         raise TrajectoryError("trajectory has no points")
     dup = sorted({j for j in names if names.count(j) > 1})
     if dup:
-        raise TrajectoryError(f"duplicate joint names {dup}")
+        raise JointNamesError(f"duplicate joint names {dup}")
     unknown = [j for j in names if j not in known]
     if unknown:
-        raise TrajectoryError(f"unknown joint names {unknown}; the controller has {list(known)}")
+        raise JointNamesError(f"unknown joint names {unknown}; the controller has "
+                              f"{list(known)}")
     fields = check_fields_and_times(
         [(len(p.velocities) > 0, len(p.accelerations) > 0, p.time_from_start) for p in points])
     for i, p in enumerate(points):
@@ -134,8 +135,8 @@ def future_knots(time_from_start: Sequence[float], start_time: float,
     first = max(now, start_time)
     keep = [i for i, t in enumerate(times) if t > first]
     if not keep:
-        raise TrajectoryError(f"every point is in the past (last at t={times[-1]:.6f}, "
-                              f"now t={now:.6f})")
+        raise PastTrajectoryError(f"every point is in the past (last at t={times[-1]:.6f}, "
+                                  f"now t={now:.6f})")
     return np.array([first] + [times[i] for i in keep]), keep
 
 

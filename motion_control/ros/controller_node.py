@@ -28,6 +28,7 @@ from motion_control.core.controller import (
 from motion_control.core.errors import MotionControlError
 from motion_control.core.model import RobotModel
 from motion_control.core.robots import BUILTIN_ROBOTS
+from motion_control.ros.follow_action import FollowJointTrajectoryServer
 from motion_control.ros.messages import (
     digest,
     pose_to_se3,
@@ -64,6 +65,8 @@ class ControllerNode(Node):
         super().__init__("motion_controller", **kwargs)
         values = declare(self, parameters.CONTROLLER)
         self.model = load_model(values)
+        # JTC's per-joint constraints.<joint>.trajectory and .goal, once the joints are known
+        values.update(declare(self, parameters.joint_constraints(self.model.joint_names)))
         self.core = ControllerCore(self.model, values, self.get_logger())
         self.add_on_set_parameters_callback(self._on_set_parameters)
         n = self.model.n
@@ -83,6 +86,7 @@ class ControllerNode(Node):
         self.create_subscription(MultiDOFJointTrajectory, "~/task_trajectory",
                                  self._on_task_trajectory, 10)
         self.create_subscription(PoseStamped, "~/target_pose", self._on_target_pose, 10)
+        self.follow = FollowJointTrajectoryServer(self, self.core, values["action_monitor_rate"])
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(WATCHDOG_PERIOD, self._watchdog, clock=steady)
         self.create_timer(1.0, self._publish_diagnostics, clock=steady)
@@ -144,6 +148,7 @@ class ControllerNode(Node):
         e.position, e.velocity = (core.q_d - core.q)[o].tolist(), (core.v_d - core.v)[o].tolist()
         self._ref_pub.publish(r)
         self._err_pub.publish(e)
+        self.follow.publish_state(stamp)
 
     def _answer_input(self, msg, topic: str, reason: str | None) -> None:
         """~/trajectory_status: what became of one input message (level OK: it runs; ERROR:

@@ -92,6 +92,26 @@ def test_the_monitor_aborts_on_a_path_violation_and_succeeds_or_times_out_at_the
     assert "exceeding by 0.010000 seconds" in out.text
 
 
+def test_the_path_check_compares_each_joint_not_a_norm():
+    """Several joints near their tolerances (the norm of the scaled error > 1) are within it;
+    one joint beyond (the norm < its own ratio) is not; velocity tolerances alone work too."""
+    tol = goal_tolerances(defaults(), JOINTS,
+                          path=[(j, 0.1, 0.0, 0.0) for j in JOINTS[:4]] +
+                               [(JOINTS[6], 0.0, 0.5, 0.0)])
+    mon = GoalMonitor(tol, JOINTS, end_time=10.0)
+    z = np.zeros(N)
+    q = np.array([0.099, -0.099, 0.099, -0.099, 5.0, 5.0, 0.0])  # joints 5, 6: unchecked
+    assert mon.step(1.0, z, q, z, z) is None
+    q[2] = 0.1001
+    assert mon.step(1.0, z, q, z, z).code == follow.PATH_TOLERANCE_VIOLATED
+    v = np.zeros(N)
+    v[6] = 0.49
+    assert mon.step(1.0, z, z, z, v) is None
+    v[6] = -0.51
+    out = mon.step(1.0, z, z, z, v)
+    assert out.code == follow.PATH_TOLERANCE_VIOLATED and "lbr_iiwa_joint_7 velocity" in out.text
+
+
 def test_goal_time_zero_waits_as_long_as_it_takes():
     tol = goal_tolerances(defaults(**{"constraints.lbr_iiwa_joint_1.goal": 1e-6}), JOINTS)
     mon = GoalMonitor(tol, JOINTS, end_time=1.0)

@@ -161,7 +161,13 @@ class GoalMonitor:
         self.end_time = float(end_time)
         n = len(self.joint_names)
         self._error = np.zeros((n, 3))
-        self._checks_path = bool((tolerances.path[:, :2] > 0).any())
+        # the path check at every state, only for the quantities that have a tolerance
+        # (position alone, usually), on the error scaled by 1/tolerance (0 where none)
+        inv = np.divide(1.0, tolerances.path, out=np.zeros((n, 3)), where=tolerances.path > 0)
+        self._path_p = inv[:, 0].copy() if inv[:, 0].any() else None
+        self._path_v = inv[:, 1].copy() if inv[:, 1].any() else None
+        self._checks_path = self._path_p is not None or self._path_v is not None
+        self._buf = np.zeros(n)
 
     def __repr__(self) -> str:
         return f"GoalMonitor(until t = {self.end_time:.3f} s, {self.tolerances!r})"
@@ -173,14 +179,23 @@ class GoalMonitor:
         if t < self.end_time:
             if not self._checks_path:
                 return None
+            s = self._buf  # the common case inline: position tolerances, within them
+            if self._path_p is not None:
+                np.subtract(q_d, q, out=s)
+                np.multiply(s, self._path_p, out=s)
+                inside = float(np.dot(s, s)) <= 1.0 or not (np.abs(s) > 1.0).any()
+            else:
+                inside = True
+            if inside and not self._outside(v_d, v, self._path_v):
+                return None
             e = self._error
             e[:, 0] = q_d - q
             e[:, 1] = v_d - v
             bad = violations(e, self.tolerances.path, self.joint_names)
-            if bad:
-                return Outcome("aborted", PATH_TOLERANCE_VIOLATED,
-                               f"{PATH_VIOLATED}: {'; '.join(bad)} at t = {t:.3f} s")
-            return None
+            if not bad:  # |e| = tol to rounding
+                return None
+            return Outcome("aborted", PATH_TOLERANCE_VIOLATED,
+                           f"{PATH_VIOLATED}: {'; '.join(bad)} at t = {t:.3f} s")
         e = self._error
         e[:, 0] = q_d - q
         e[:, 1] = v_d - v
@@ -193,3 +208,16 @@ class GoalMonitor:
                            f"Aborted due to goal_time_tolerance exceeding by {late:.6f} seconds: "
                            f"{'; '.join(bad)}")
         return None
+
+    def _outside(self, x_d: np.ndarray, x: np.ndarray, inv_tol: np.ndarray | None) -> bool:
+        """Whether some |x_d,i − x_i| > tol_i, given 1/tol (0: not checked; None: none is).
+        With s = (x_d − x)/tol, Σ s_i² ≤ 1 implies every |s_i| ≤ 1: that one product clears
+        a state within tolerance; only beyond it is each joint compared."""
+        if inv_tol is None:
+            return False
+        s = self._buf
+        np.subtract(x_d, x, out=s)
+        np.multiply(s, inv_tol, out=s)
+        if float(np.dot(s, s)) <= 1.0:
+            return False
+        return bool((np.abs(s) > 1.0).any())

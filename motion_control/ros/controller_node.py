@@ -128,6 +128,7 @@ class ControllerNode(Node):
         self.core.timing.add(t0, t_pub, time.perf_counter())
         if self.core.monitor:
             self._publish_monitor(stamp)
+        self.follow.after_command()
 
     def _publish_monitor(self, stamp) -> None:
         core = self.core

@@ -4,19 +4,22 @@ Wiring only: ControllerCore.on_goal, cancel_goal and its GoalMonitor decide (cor
 
 A goal is accepted at once and judged by the core: refused goals end aborted with the reason
 in ``error_string`` and JTC's error_code (INVALID_GOAL, INVALID_JOINTS, OLD_HEADER_TIMESTAMP),
-so a client always learns why. The goal's end arrives at a state callback; the execute
-coroutine waits on a Future for it, so nothing blocks the executor.
+so a client always learns why. An accepted goal is marked EXECUTING; its execute callback is
+scheduled only once the core has ended it, and runs to completion at once. (An execute
+coroutine awaiting the end would do: rclpy's EventsExecutor resumes a waiting coroutine
+on every turn, and the controller then spun one core at 100 % for the whole goal.)
 """
 
 from __future__ import annotations
+
+import time
 
 from control_msgs.action import FollowJointTrajectory
 from control_msgs.msg import JointTrajectoryControllerState
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.action.server import ServerGoalHandle
-from rclpy.clock import Clock, ClockType
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
-from rclpy.task import Future
 from trajectory_msgs.msg import JointTrajectoryPoint
 
 from motion_control.core.controller import ControllerCore
@@ -34,19 +37,20 @@ class FollowJointTrajectoryServer:
     def __init__(self, node: Node, core: ControllerCore, monitor_rate: float) -> None:
         self.node, self.core = node, core
         self._active: ServerGoalHandle | None = None
-        self._ends: dict[bytes, Future] = {}  # goal id -> its Outcome, once known
+        self._ends: dict[bytes, Outcome] = {}  # goal id -> how it ended, until reported
+        self._executing: set[bytes] = set()  # goals marked EXECUTING at acceptance
         core.on_goal_end = self._on_end
         self._server = ActionServer(
             node, FollowJointTrajectory, "~/follow_joint_trajectory",
-            execute_callback=self._execute, goal_callback=lambda goal: GoalResponse.ACCEPT,
+            execute_callback=self._finish, goal_callback=lambda goal: GoalResponse.ACCEPT,
             handle_accepted_callback=self._on_accepted, cancel_callback=self._on_cancel)
         self._state_pub = node.create_publisher(JointTrajectoryControllerState,
                                                 "~/controller_state", 10)
         self._state = JointTrajectoryControllerState(joint_names=core.joint_names,
                                                      speed_scaling_factor=1.0)
         self._feedback = FollowJointTrajectory.Feedback(joint_names=core.joint_names)
-        node.create_timer(1.0 / monitor_rate, self._publish_feedback,
-                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._feedback_period = 1.0 / monitor_rate
+        self._next_feedback = 0.0  # time.perf_counter() at which the next one is due
 
     def __repr__(self) -> str:
         return (f"FollowJointTrajectoryServer({self.node.get_fully_qualified_name()}/"
@@ -54,8 +58,6 @@ class FollowJointTrajectoryServer:
 
     # -------------------------------------------------------------------- goals
     def _on_accepted(self, handle: ServerGoalHandle) -> None:
-        key = bytes(handle.goal_id.uuid)
-        self._ends[key] = Future()
         goal = handle.request
         if goal.multi_dof_trajectory.points or goal.multi_dof_trajectory.joint_names:
             refused = (INVALID_GOAL, "multi_dof_trajectory is not supported: this controller "
@@ -68,29 +70,40 @@ class FollowJointTrajectoryServer:
                 _tolerances(goal.path_tolerance), _tolerances(goal.goal_tolerance),
                 stamp_to_sec(goal.goal_time_tolerance))
         if refused is not None:  # nothing changed: an active goal goes on
-            self._ends[key].set_result(Outcome("aborted", *refused))
-        else:  # on_goal ended the goal this one preempts (_on_end) before it returned
-            self._active = handle
-        handle.execute()
+            self._end(handle, Outcome("aborted", *refused))
+            return
+        # on_goal ended the goal this one preempts (_on_end) before it returned
+        self._active = handle
+        try:  # EXECUTING now, as JTC's goals are; the execute callback runs at the end
+            handle._update_state(_rclpy.GoalEvent.EXECUTE)
+            self._executing.add(bytes(handle.goal_id.uuid))
+        except Exception:  # noqa: BLE001 - another rclpy: the goal shows ACCEPTED until its end
+            pass
 
     def _on_end(self, outcome: Outcome) -> None:
         """The core ended the active goal (success, abort, preemption, cancel)."""
         handle, self._active = self._active, None
         if handle is not None:
-            self._ends[bytes(handle.goal_id.uuid)].set_result(outcome)
+            self._end(handle, outcome)
+
+    def _end(self, handle: ServerGoalHandle, outcome: Outcome) -> None:
+        """Schedule the goal's execute callback (_finish), which reports ``outcome``."""
+        key = bytes(handle.goal_id.uuid)
+        self._ends[key] = outcome
+        if key in self._executing:
+            self._executing.discard(key)
+            self._server.notify_execute(handle, self._finish)
+        else:
+            handle.execute(self._finish)
 
     def _on_cancel(self, handle: ServerGoalHandle) -> CancelResponse:
         if handle is self._active:
             self.core.cancel_goal()  # holds where the arm is; _on_end completes the goal
         return CancelResponse.ACCEPT
 
-    async def _execute(self, handle: ServerGoalHandle) -> FollowJointTrajectory.Result:
-        key = bytes(handle.goal_id.uuid)
-        end = self._ends[key]
-        if not end.done():
-            await end
-        del self._ends[key]
-        outcome: Outcome = end.result()
+    def _finish(self, handle: ServerGoalHandle) -> FollowJointTrajectory.Result:
+        """The execute callback, run once the goal has ended: its state and result."""
+        outcome = self._ends.pop(bytes(handle.goal_id.uuid))
         if outcome.status == "succeeded":
             handle.succeed()
         elif outcome.status == "canceled" and handle.is_cancel_requested:
@@ -99,36 +112,48 @@ class FollowJointTrajectoryServer:
             handle.abort()
         return FollowJointTrajectory.Result(error_code=outcome.code, error_string=outcome.text)
 
+    def after_command(self) -> None:
+        """Called after each command is published: the active goal's feedback, when due
+        (every 1/action_monitor_rate s of wall clock). Sent after the command, it never delays
+        one; from a timer of its own it could run while a state waited for its answer (seen:
+        the lockstep loop 6 % slower at 20 Hz)."""
+        if self._active is None:
+            return
+        now = time.perf_counter()
+        if now < self._next_feedback:
+            return
+        self._next_feedback = max(self._next_feedback + self._feedback_period, now)
+        self._publish_feedback()
+
     def _publish_feedback(self) -> None:
         core = self.core
         if self._active is None or core.goal is None:
             return
-        f, o = self._feedback, core.out
+        f = self._feedback
         f.header.stamp = sec_to_stamp(core.t_last)
-        f.desired = JointTrajectoryPoint(positions=core.q_d[o].tolist(),
-                                         velocities=core.v_d[o].tolist(),
-                                         accelerations=core.a_d[o].tolist())
-        f.actual = JointTrajectoryPoint(positions=core.q[o].tolist(),
-                                        velocities=core.v[o].tolist())
-        f.error = JointTrajectoryPoint(positions=(core.q_d - core.q)[o].tolist(),
-                                       velocities=(core.v_d - core.v)[o].tolist())
+        self._fill(f.desired, f.actual, f.error)
         self._active.publish_feedback(f)
+
+    def _fill(self, reference: JointTrajectoryPoint, feedback: JointTrajectoryPoint,
+              error: JointTrajectoryPoint) -> None:
+        """The points of the last state, in the ``joints`` order (messages reused)."""
+        core, o = self.core, self.core.out
+        reference.positions = core.q_d[o].tolist()
+        reference.velocities = core.v_d[o].tolist()
+        reference.accelerations = core.a_d[o].tolist()
+        feedback.positions = core.q[o].tolist()
+        feedback.velocities = core.v[o].tolist()
+        error.positions = (core.q_d - core.q)[o].tolist()
+        error.velocities = (core.v_d - core.v)[o].tolist()
 
     # -------------------------------------------------------------------- ~/controller_state
     def publish_state(self, stamp) -> None:
         """~/controller_state at a joint law's state (reference, feedback, error and output,
         in the ``joints`` order); called at the monitor rate."""
         core, s = self.core, self._state
-        o = core.out
         s.header.stamp = stamp
-        s.reference = JointTrajectoryPoint(positions=core.q_d[o].tolist(),
-                                           velocities=core.v_d[o].tolist(),
-                                           accelerations=core.a_d[o].tolist())
-        s.feedback = JointTrajectoryPoint(positions=core.q[o].tolist(),
-                                          velocities=core.v[o].tolist())
-        s.error = JointTrajectoryPoint(positions=(core.q_d - core.q)[o].tolist(),
-                                       velocities=(core.v_d - core.v)[o].tolist())
-        s.output = JointTrajectoryPoint(effort=core.tau[o].tolist())
+        self._fill(s.reference, s.feedback, s.error)
+        s.output.effort = core.tau[core.out].tolist()
         self._state_pub.publish(s)
 
     def destroy(self) -> None:

@@ -159,6 +159,8 @@ def test_preemption_cancel_and_a_topic_trajectory_during_a_goal(tmp_path):
         follow = Follow(s)
         s.wait_sim_time(0.1)
         first = follow.send(goal_msg([(Q0 + 0.3, 3.0)]))
+        s.probe.wait_for(lambda: first.status == GoalStatus.STATUS_EXECUTING, 10,
+                         "the goal EXECUTING, as JTC's")
         s.wait_sim_time(s.sim_time() + 0.5)
         second = follow.send(goal_msg([(Q0 - 0.3, 3.0)]))
         assert follow.result(first) == (GoalStatus.STATUS_ABORTED, -1, "Current goal "

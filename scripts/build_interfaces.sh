@@ -35,11 +35,12 @@ print(os.path.dirname(control_msgs.__file__))' 2>/dev/null || true)"
   esac
 fi
 
-command -v cmake >/dev/null 2>&1 || die "CMake not found: install cmake (>= 3.19), e.g. 'apt install cmake' or 'pip install cmake'"
+cmake="${CMAKE:-cmake}"
+command -v "$cmake" >/dev/null 2>&1 || die "CMake not found ($cmake): install cmake (>= 3.19), e.g. 'apt install cmake' or 'pip install cmake', or set CMAKE"
 cc="${CC:-$(command -v cc || command -v gcc || true)}"
 cxx="${CXX:-$(command -v c++ || command -v g++ || true)}"
-[ -n "$cc" ] || die "no C compiler found: install gcc (or set CC)"
-[ -n "$cxx" ] || die "no C++ compiler found: install g++ (or set CXX)"
+{ [ -n "$cc" ] && command -v "$cc" >/dev/null 2>&1; } || die "no C compiler found${cc:+ ($cc)}: install gcc, or set CC"
+{ [ -n "$cxx" ] && command -v "$cxx" >/dev/null 2>&1; } || die "no C++ compiler found${cxx:+ ($cxx)}: install g++, or set CXX"
 generator=()
 if command -v ninja >/dev/null 2>&1; then generator=(-G Ninja); fi
 
@@ -54,7 +55,7 @@ build="$(mktemp -d "${TMPDIR:-/tmp}/mc-control-msgs.XXXXXX")"
 trap 'rm -rf "$build"' EXIT
 export AMENT_PREFIX_PATH="$prefix:$venv${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}"
 export PATH="$venv/bin:$PATH"
-cmake -S "$src" -B "$build" "${generator[@]}" -Wno-dev \
+"$cmake" -S "$src" -B "$build" "${generator[@]}" -Wno-dev \
   -DCMAKE_BUILD_TYPE=Release \
   -DCMAKE_C_COMPILER="$cc" -DCMAKE_CXX_COMPILER="$cxx" \
   -DCMAKE_INSTALL_PREFIX="$prefix" \
@@ -64,9 +65,9 @@ cmake -S "$src" -B "$build" "${generator[@]}" -Wno-dev \
   -DPython3_EXECUTABLE="$python" -DPYTHON_EXECUTABLE="$python" \
   -DBUILD_TESTING=OFF > "$build/configure.log" 2>&1 \
   || { tail -40 "$build/configure.log" >&2; die "CMake configure failed (log above)"; }
-cmake --build "$build" -j "$(nproc)" > "$build/build.log" 2>&1 \
+"$cmake" --build "$build" -j "$(nproc)" > "$build/build.log" 2>&1 \
   || { tail -40 "$build/build.log" >&2; die "build failed (log above)"; }
-cmake --install "$build" > "$build/install.log" 2>&1 \
+"$cmake" --install "$build" > "$build/install.log" 2>&1 \
   || { tail -20 "$build/install.log" >&2; die "install failed (log above)"; }
 echo "$want" > "$stamp"
 echo "[interfaces] control_msgs installed into $prefix" >&2

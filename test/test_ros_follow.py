@@ -229,6 +229,19 @@ def test_the_types_on_the_wire_are_upstream_control_msgs(tmp_path):
         assert hashes[name] == UPSTREAM[name], name
 
 
+@pytest.mark.parametrize(("var", "words"), [
+    ("CMAKE", "CMake not found (/nonexistent/cmake): install cmake"),
+    ("CC", "no C compiler found (/nonexistent/cc): install gcc, or set CC"),
+    ("CXX", "no C++ compiler found (/nonexistent/cxx): install g++, or set CXX")])
+def test_the_interface_build_names_a_missing_tool(tmp_path, var, words):
+    env = dict(os.environ, **{var: f"/nonexistent/{var.lower()}"})
+    out = subprocess.run(["bash", str(ROOT / "scripts" / "build_interfaces.sh"),
+                          str(tmp_path / "prefix")], env=env, capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 1 and words in out.stderr, out.stderr
+    assert not (tmp_path / "prefix" / "share").exists()  # nothing half-built
+
+
 @pytest.mark.timeout(300)
 def test_control_msgs_from_another_prefix_is_used_and_not_rebuilt(tmp_path):
     """A machine whose control_msgs comes from elsewhere (simulated: built once into a

@@ -257,3 +257,41 @@ def test_constraint_parameters_are_validated_and_applied_live(model):
     assert t.goal[0, 0] == 0.1 and t.goal_time == 1.0
     with pytest.raises(Exception, match="constraints.goal_time"):
         make_core(model, **{"constraints.goal_time": -1.0})
+
+
+def test_a_guard_trip_and_a_restart_abort_the_active_goal(model):
+    """The divergence guard's safe hold aborts the goal (PATH_TOLERANCE_VIOLATED, with the
+    guard's reason); states that stop and come back later (the controller starts again from
+    where the arm is) abort it too (INVALID_GOAL)."""
+    clock = Clock()
+    core = ControllerCore(model, {"effort_limit": 1.0}, Log(), clock)  # cannot hold the arm
+    ends = []
+    core.on_goal_end = ends.append
+    plant = Plant(core)
+    try:
+        plant.run(0.01, clock)
+        assert core.on_goal(JOINTS, goal_point(Q0 + 0.2, 2.0)) is None
+        plant.run(1.0, clock)  # the arm falls away, saturated: the guard trips
+        assert core.tripped is not None
+        assert [e.code for e in ends] == [follow.PATH_TOLERANCE_VIOLATED]
+        assert ends[0].text.startswith("Aborted: the arm cannot follow: divergence guard")
+    finally:
+        plant.close()
+    clock = Clock()
+    core = make_core(model)
+    core.clock = clock
+    ends = []
+    core.on_goal_end = ends.append
+    q = list(Q0)
+    z = [0.0] * N
+    for k in range(1, 20):
+        core.on_state(JOINTS, q, z, k * 1e-3)
+        clock.t += 1e-3
+    assert core.on_goal(JOINTS, goal_point(Q0 + 0.2, 2.0)) is None
+    for _ in range(5):  # no state for 0.25 s: stale
+        clock.t += 0.05
+        core.watchdog()
+    assert core.stale and ends == []  # stale alone does not end it
+    core.on_state(JOINTS, q, z, 5.0)  # back, much later in plant time: a fresh start
+    assert [e.code for e in ends] == [follow.INVALID_GOAL]
+    assert "states are back" in ends[0].text

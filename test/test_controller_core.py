@@ -638,3 +638,19 @@ def test_every_joint_law_runs_on_the_one_joint_pendulum(law):
     np.testing.assert_allclose(core.q_d, [0.2])
     why = core.set_parameters({"controller": "task_inverse_dynamics"})
     assert why is not None and "controls a 6-D pose; the model has only 1 joints" in why
+
+
+def test_loop_timing_reports_the_longest_publish_call():
+    """/diagnostics' timing figures from known instants: a publish call the middleware held
+    for 0.25 s shows as publish_us_max, beside medians the one outlier does not move."""
+    from motion_control.core.controller import LoopTiming
+
+    timing = LoopTiming()
+    for k, hold in enumerate([20e-6, 20e-6, 0.25, 20e-6, 20e-6]):
+        t_in = k * 1e-3
+        timing.add(t_in, t_in + 30e-6, t_in + 30e-6 + hold)
+    figures = timing.summary()
+    assert figures["publish_us_max"] == "250000.0"
+    assert figures["publish_us_median"] == "20.0"
+    assert figures["compute_us_median"] == "30.0"
+    assert figures["period_us_median"] == "1000.0"

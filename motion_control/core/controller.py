@@ -101,6 +101,9 @@ class LoopTiming:
         return {"compute_us_median": pct(c, 50), "compute_us_p99": pct(c, 99),
                 "compute_us_max": f"{max(c):.1f}" if c else "nan",
                 "publish_us_median": pct(pu, 50),
+                # the longest publish call: the middleware can hold the command's write (seen:
+                # Fast DDS, 150-340 ms, on a 2-core machine running five ROS processes)
+                "publish_us_max": f"{max(pu):.1f}" if pu else "nan",
                 "period_us_median": pct(pr, 50), "period_us_p99": pct(pr, 99),
                 "period_us_max": f"{max(pr):.1f}" if pr else "nan",
                 "parameter_change_ms_max": f"{self.parameter_ms_max:.2f}"}

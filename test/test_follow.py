@@ -4,6 +4,8 @@ The action over DDS is test_ros_follow.py."""
 
 from __future__ import annotations
 
+from contextlib import contextmanager
+
 import numpy as np
 import pytest
 from test_controller_core import JOINTS, Q0, Clock, Plant
@@ -125,16 +127,27 @@ def make_core(model, **values) -> ControllerCore:
     return ControllerCore(model, values, Log(), Clock())
 
 
+@contextmanager
+def closed_loop(model, plant_kw=None, **values):
+    """(core, ends, plant): a core with these parameter values in closed loop with the
+    pybullet iiwa; ``ends`` collects every Outcome the core reports."""
+    core = make_core(model, **values)
+    ends: list[follow.Outcome] = []
+    core.on_goal_end = ends.append
+    plant = Plant(core, **(plant_kw or {}))
+    try:
+        yield core, ends, plant
+    finally:
+        plant.close()
+
+
 def goal_point(q, t):
     return [Point(list(q), (), (), t)]
 
 
 def test_a_goal_in_closed_loop_succeeds_at_its_end_within_tolerance(model):
-    core = make_core(model, **{f"constraints.{j}.goal": 1e-3 for j in JOINTS})
-    ends = []
-    core.on_goal_end = ends.append
-    plant = Plant(core)
-    try:
+    tight = {f"constraints.{j}.goal": 1e-3 for j in JOINTS}
+    with closed_loop(model, **tight) as (core, ends, plant):
         plant.run(0.05)
         goal = Q0 + 0.1
         assert core.on_goal(JOINTS, goal_point(goal, 0.5)) is None
@@ -147,16 +160,10 @@ def test_a_goal_in_closed_loop_succeeds_at_its_end_within_tolerance(model):
         assert np.abs(plant.q() - goal).max() < 1e-3
         assert core.t_last >= start + 0.5  # not before the trajectory's end
         assert core.goal is None and core.stats["goals_succeeded"] == 1
-    finally:
-        plant.close()
 
 
 def test_refused_goals_get_jtc_codes_and_leave_the_active_goal_running(model):
-    core = make_core(model)
-    ends = []
-    core.on_goal_end = ends.append
-    plant = Plant(core)
-    try:
+    with closed_loop(model) as (core, ends, plant):
         plant.run(0.05)
         assert core.on_goal(JOINTS, goal_point(Q0 + 0.2, 1.0)) is None
         active = core.goal
@@ -172,16 +179,10 @@ def test_refused_goals_get_jtc_codes_and_leave_the_active_goal_running(model):
         plant.run(1.2)
         assert [e.status for e in ends] == ["succeeded"]
         assert np.abs(plant.q() - (Q0 + 0.2)).max() < 1e-2
-    finally:
-        plant.close()
 
 
 def test_a_new_goal_preempts_a_cancel_holds_and_a_topic_trajectory_takes_over(model):
-    core = make_core(model)
-    ends = []
-    core.on_goal_end = ends.append
-    plant = Plant(core)
-    try:
+    with closed_loop(model) as (core, ends, plant):
         plant.run(0.05)
         assert core.on_goal(JOINTS, goal_point(Q0 + 0.3, 2.0)) is None
         plant.run(0.5)
@@ -205,17 +206,13 @@ def test_a_new_goal_preempts_a_cancel_holds_and_a_topic_trajectory_takes_over(mo
         plant.run(1.0)
         assert ends[-1].status == "succeeded"
         assert np.abs(plant.q() - Q0).max() < 1e-2
-    finally:
-        plant.close()
 
 
 def test_a_path_violation_aborts_and_the_arm_holds_where_it_is(model):
-    core = make_core(model, **{f"constraints.{j}.trajectory": 0.02 for j in JOINTS})
-    ends = []
-    core.on_goal_end = ends.append
     # a constant disturbance on joint 2 that the PD-type law cannot reject at once
-    plant = Plant(core, disturbance=[0.0, 60.0, 0.0, 0.0, 0.0, 0.0, 0.0])
-    try:
+    path = {f"constraints.{j}.trajectory": 0.02 for j in JOINTS}
+    disturbance = {"disturbance": [0.0, 60.0, 0.0, 0.0, 0.0, 0.0, 0.0]}
+    with closed_loop(model, plant_kw=disturbance, **path) as (core, ends, plant):
         plant.run(0.5)
         assert core.on_goal(JOINTS, goal_point(Q0 + 0.3, 1.0)) is None
         plant.run(0.02)
@@ -227,24 +224,16 @@ def test_a_path_violation_aborts_and_the_arm_holds_where_it_is(model):
         # the reference holds it (the disturbance still acts on the arm), not on to the goal
         assert np.array_equal(core.q_d, held) and not core.v_d.any()
         assert np.abs(plant.q() - (Q0 + 0.3)).max() > 0.2
-    finally:
-        plant.close()
 
 
 def test_a_task_law_refuses_goals_and_a_switch_to_one_aborts_the_active_goal(model):
-    core = make_core(model)
-    ends = []
-    core.on_goal_end = ends.append
-    plant = Plant(core)
-    try:
+    with closed_loop(model) as (core, ends, plant):
         plant.run(0.05)
         assert core.on_goal(JOINTS, goal_point(Q0 + 0.2, 2.0)) is None
         assert core.set_parameters({"controller": "task_inverse_dynamics"}) is None
         assert ends[-1].status == "aborted" and "task_inverse_dynamics" in ends[-1].text
         code, why = core.on_goal(JOINTS, goal_point(Q0, 1.0))
         assert code == follow.INVALID_GOAL and "task-space law" in why
-    finally:
-        plant.close()
 
 
 def test_constraint_parameters_are_validated_and_applied_live(model):

@@ -161,7 +161,6 @@ class ControllerCore:
         parameters.check_all(self._follow_params, follow)
         self._follow = follow
         self.goal: GoalMonitor | None = None
-        self.goal_outcome: Outcome | None = None
         #: called with the Outcome when the active goal ends (the node ends its goal handle)
         self.on_goal_end: Callable[[Outcome], None] | None = None
         self.refusal: MotionControlError | None = None  # why the last input was refused
@@ -461,10 +460,10 @@ class ControllerCore:
         return self.model.frame_placement(q, self._built.task.frame)
 
     def _begin(self, q: np.ndarray, why: str) -> None:
+        """(Re)start: hold the measured position, integrators at zero (an active goal ends)."""
         if self.goal is not None:
             self._end_goal(Outcome("aborted", INVALID_GOAL, f"Aborted: {why}: the controller "
                                    f"started again, holding where the arm is"))
-        """(Re)start: hold the measured position, integrators at zero."""
         self.hold(q)
         self.loop.law.hold_posture(q)
         self.loop.law.reset()
@@ -524,13 +523,10 @@ class ControllerCore:
         self.refusal = None
         reason = self.on_trajectory(joint_names, points, stamp)
         if reason is not None:
-            if self.refusal is None:
-                return INVALID_GOAL, reason
             return refusal_code(self.refusal, stamp != 0.0), reason
         if self.goal is not None:
             self._end_goal(Outcome("aborted", INVALID_GOAL, PREEMPTED))
         self.goal = GoalMonitor(tol, self.model.joint_names, self.reference.end_time)
-        self.goal_outcome = None
         return None
 
     def cancel_goal(self) -> None:
@@ -538,8 +534,7 @@ class ControllerCore:
         if self.goal is None:
             return
         self.log.info(CANCELED)
-        if self.reference is not None and self.q is not None:
-            self.reference.hold_at(self.q)
+        self.reference.hold_at(self.q)  # a goal runs only once states have come
         self._end_goal(Outcome("canceled", SUCCESSFUL, ""))
 
     def _judge_goal(self, t: float, q: np.ndarray, v: np.ndarray) -> None:
@@ -559,7 +554,6 @@ class ControllerCore:
 
     def _end_goal(self, outcome: Outcome) -> None:
         self.goal = None
-        self.goal_outcome = outcome
         self.stats[f"goals_{outcome.status}"] += 1
         if self.on_goal_end is not None:
             self.on_goal_end(outcome)

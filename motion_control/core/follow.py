@@ -48,10 +48,10 @@ PATH_VIOLATED = "Aborted due to path tolerance violation"
 QUANTITIES = ("position", "velocity", "acceleration")
 
 
-def refusal_code(exc: MotionControlError, stamped: bool) -> int:
+def refusal_code(exc: MotionControlError | None, stamped: bool) -> int:
     """The error_code of a goal refused with ``exc`` (its trajectory's header stamped or not):
     INVALID_JOINTS for the joint names, OLD_HEADER_TIMESTAMP for a stamped trajectory wholly in
-    the past, INVALID_GOAL for everything else."""
+    the past, INVALID_GOAL for everything else (None included)."""
     if isinstance(exc, JointNamesError):
         return INVALID_JOINTS
     if isinstance(exc, PastTrajectoryError) and stamped:
@@ -177,29 +177,15 @@ class GoalMonitor:
         """The goal's outcome at time t, given the reference and the measured state (n,) each;
         None while it goes on."""
         if t < self.end_time:
-            if not self._checks_path:
+            if not self._checks_path or (not self._outside(q_d, q, self._path_p) and
+                                         not self._outside(v_d, v, self._path_v)):
                 return None
-            s = self._buf  # the common case inline: position tolerances, within them
-            if self._path_p is not None:
-                np.subtract(q_d, q, out=s)
-                np.multiply(s, self._path_p, out=s)
-                inside = float(np.dot(s, s)) <= 1.0 or not (np.abs(s) > 1.0).any()
-            else:
-                inside = True
-            if inside and not self._outside(v_d, v, self._path_v):
-                return None
-            e = self._error
-            e[:, 0] = q_d - q
-            e[:, 1] = v_d - v
-            bad = violations(e, self.tolerances.path, self.joint_names)
+            bad = self._violations(q_d, q, v_d, v, self.tolerances.path)
             if not bad:  # |e| = tol to rounding
                 return None
             return Outcome("aborted", PATH_TOLERANCE_VIOLATED,
                            f"{PATH_VIOLATED}: {'; '.join(bad)} at t = {t:.3f} s")
-        e = self._error
-        e[:, 0] = q_d - q
-        e[:, 1] = v_d - v
-        bad = violations(e, self.tolerances.goal, self.joint_names)
+        bad = self._violations(q_d, q, v_d, v, self.tolerances.goal)
         if not bad:
             return Outcome("succeeded", SUCCESSFUL, REACHED)
         late = t - self.end_time - self.tolerances.goal_time
@@ -208,6 +194,14 @@ class GoalMonitor:
                            f"Aborted due to goal_time_tolerance exceeding by {late:.6f} seconds: "
                            f"{'; '.join(bad)}")
         return None
+
+    def _violations(self, q_d: np.ndarray, q: np.ndarray, v_d: np.ndarray, v: np.ndarray,
+                    tolerance: np.ndarray) -> list[str]:
+        """``violations`` of the position and velocity errors against ``tolerance`` (n, 3)."""
+        e = self._error
+        e[:, 0] = q_d - q
+        e[:, 1] = v_d - v
+        return violations(e, tolerance, self.joint_names)
 
     def _outside(self, x_d: np.ndarray, x: np.ndarray, inv_tol: np.ndarray | None) -> bool:
         """Whether some |x_d,i − x_i| > tol_i, given 1/tol (0: not checked; None: none is).

@@ -149,7 +149,7 @@ class ControllerNode(Node):
         e.position, e.velocity = (core.q_d - core.q)[o].tolist(), (core.v_d - core.v)[o].tolist()
         self._ref_pub.publish(r)
         self._err_pub.publish(e)
-        self.follow.publish_state(stamp)
+        self.follow.publish_state(r, e)
 
     def _answer_input(self, msg, topic: str, reason: str | None) -> None:
         """~/trajectory_status: what became of one input message (level OK: it runs; ERROR:

@@ -12,15 +12,17 @@ on every turn, and the controller then spun one core at 100 % for the whole goal
 
 from __future__ import annotations
 
+import contextlib
 import time
 
+from action_msgs.msg import GoalStatus
 from control_msgs.action import FollowJointTrajectory
 from control_msgs.msg import JointTrajectoryControllerState
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.action.server import ServerGoalHandle
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
-from trajectory_msgs.msg import JointTrajectoryPoint
+from sensor_msgs.msg import JointState
 
 from motion_control.core.controller import ControllerCore
 from motion_control.core.follow import INVALID_GOAL, Outcome
@@ -38,7 +40,6 @@ class FollowJointTrajectoryServer:
         self.node, self.core = node, core
         self._active: ServerGoalHandle | None = None
         self._ends: dict[bytes, Outcome] = {}  # goal id -> how it ended, until reported
-        self._executing: set[bytes] = set()  # goals marked EXECUTING at acceptance
         core.on_goal_end = self._on_end
         self._server = ActionServer(
             node, FollowJointTrajectory, "~/follow_joint_trajectory",
@@ -74,11 +75,10 @@ class FollowJointTrajectoryServer:
             return
         # on_goal ended the goal this one preempts (_on_end) before it returned
         self._active = handle
-        try:  # EXECUTING now, as JTC's goals are; the execute callback runs at the end
+        # EXECUTING now, as JTC's goals are; the execute callback runs at the end (another
+        # rclpy without this: the goal shows ACCEPTED until its end)
+        with contextlib.suppress(Exception):
             handle._update_state(_rclpy.GoalEvent.EXECUTE)
-            self._executing.add(bytes(handle.goal_id.uuid))
-        except Exception:  # noqa: BLE001 - another rclpy: the goal shows ACCEPTED until its end
-            pass
 
     def _on_end(self, outcome: Outcome) -> None:
         """The core ended the active goal (success, abort, preemption, cancel)."""
@@ -88,13 +88,11 @@ class FollowJointTrajectoryServer:
 
     def _end(self, handle: ServerGoalHandle, outcome: Outcome) -> None:
         """Schedule the goal's execute callback (_finish), which reports ``outcome``."""
-        key = bytes(handle.goal_id.uuid)
-        self._ends[key] = outcome
-        if key in self._executing:
-            self._executing.discard(key)
-            self._server.notify_execute(handle, self._finish)
-        else:
+        self._ends[bytes(handle.goal_id.uuid)] = outcome
+        if handle.status == GoalStatus.STATUS_ACCEPTED:  # refused, or an rclpy without it
             handle.execute(self._finish)
+        else:  # EXECUTING since acceptance (or CANCELING since): only the callback is due
+            self._server.notify_execute(handle, self._finish)
 
     def _on_cancel(self, handle: ServerGoalHandle) -> CancelResponse:
         if handle is self._active:
@@ -117,44 +115,35 @@ class FollowJointTrajectoryServer:
         (every 1/action_monitor_rate s of wall clock). Sent after the command, it never delays
         one; from a timer of its own it could run while a state waited for its answer (seen:
         the lockstep loop 6 % slower at 20 Hz)."""
-        if self._active is None:
+        if self._active is None:  # set exactly while the core has a goal
             return
         now = time.perf_counter()
         if now < self._next_feedback:
             return
         self._next_feedback = max(self._next_feedback + self._feedback_period, now)
-        self._publish_feedback()
-
-    def _publish_feedback(self) -> None:
-        core = self.core
-        if self._active is None or core.goal is None:
-            return
-        f = self._feedback
+        core, o, f = self.core, self.core.out, self._feedback
         f.header.stamp = sec_to_stamp(core.t_last)
-        self._fill(f.desired, f.actual, f.error)
+        f.desired.positions = core.q_d[o].tolist()
+        f.desired.velocities = core.v_d[o].tolist()
+        f.desired.accelerations = core.a_d[o].tolist()
+        f.actual.positions = core.q[o].tolist()
+        f.actual.velocities = core.v[o].tolist()
+        f.error.positions = (core.q_d - core.q)[o].tolist()
+        f.error.velocities = (core.v_d - core.v)[o].tolist()
         self._active.publish_feedback(f)
 
-    def _fill(self, reference: JointTrajectoryPoint, feedback: JointTrajectoryPoint,
-              error: JointTrajectoryPoint) -> None:
-        """The points of the last state, in the ``joints`` order (messages reused)."""
-        core, o = self.core, self.core.out
-        reference.positions = core.q_d[o].tolist()
-        reference.velocities = core.v_d[o].tolist()
-        reference.accelerations = core.a_d[o].tolist()
-        feedback.positions = core.q[o].tolist()
-        feedback.velocities = core.v[o].tolist()
-        error.positions = (core.q_d - core.q)[o].tolist()
-        error.velocities = (core.v_d - core.v)[o].tolist()
-
     # -------------------------------------------------------------------- ~/controller_state
-    def publish_state(self, stamp) -> None:
-        """~/controller_state at a joint law's state (reference, feedback, error and output,
-        in the ``joints`` order); called at the monitor rate."""
-        core, s = self.core, self._state
-        s.header.stamp = stamp
-        self._fill(s.reference, s.feedback, s.error)
-        s.output.effort = core.tau[core.out].tolist()
+    def publish_state(self, reference: JointState, error: JointState) -> None:
+        """~/controller_state at a joint law's state, from the ~/reference and ~/error just
+        filled for it (q_d, q̇_d, τ; e, ė, in the ``joints`` order), and q, q̇, q̈_d."""
+        core, s, o = self.core, self._state, self.core.out
+        s.header.stamp = reference.header.stamp
+        s.reference.positions = reference.position
+        s.reference.velocities = reference.velocity
+        s.reference.accelerations = core.a_d[o].tolist()
+        s.feedback.positions = core.q[o].tolist()
+        s.feedback.velocities = core.v[o].tolist()
+        s.error.positions = error.position
+        s.error.velocities = error.velocity
+        s.output.effort = reference.effort
         self._state_pub.publish(s)
-
-    def destroy(self) -> None:
-        self._server.destroy()

@@ -16,18 +16,28 @@ pytestmark = pytest.mark.timeout(180)
 
 # --------------------------------------------------------------------------- namespaces
 def test_two_robots_in_two_namespaces_do_not_cross_talk(tmp_path):
-    """__ns:=/left and __ns:=/right on one domain: each controller drives its own sim."""
+    """__ns:=/left and __ns:=/right on one domain: each controller drives its own sim.
+
+    Lockstep, so the plant waits out what the middleware does when five participants start
+    together. In realtime this test failed about 1 run in 50: core dumps taken while a
+    controller's command publish had blocked for more than 80 ms showed Fast DDS's shared-memory
+    transport opening a peer's port (a port health check, waiting on the port's interprocess
+    mutex) in a receive thread holding the participant's send lock, which the command's write
+    waits for. Every process on the host stalled at once for 60-350 ms, a few seconds after the
+    start; the sims zeroed the torque after command_timeout (as specified), an arm fell, and the
+    divergence guard tripped when the trajectory began. Namespacing does not depend on the mode.
+    """
     session = Session(tmp_path)
     probe = session.probe
     states: dict[str, list[JointState]] = {"left": [], "right": []}
     pubs = {}
     for ns in states:
-        probe.node.create_subscription(JointState, f"/{ns}/joint_states", states[ns].append, 100)
+        # depth 1: the probe wants the latest state; two lockstep loops outrun a Python reader
+        probe.node.create_subscription(JointState, f"/{ns}/joint_states", states[ns].append, 1)
         pubs[ns] = probe.node.create_publisher(JointTrajectory,
                                                f"/{ns}/motion_controller/joint_trajectory", 10)
-    # realtime: two robots at 1 kHz each (two lockstep loops racing on 2 cores starve the probe)
     procs = [session.start(name, "--ros-args", "--params-file", str(IIWA), "-r", f"__ns:=/{ns}",
-                           "-p", "publish_clock:=false", "-p", "mode:=realtime")
+                           "-p", "publish_clock:=false")
              for ns in states for name in ("sim", "controller")]
     goals = {"left": Q0 + 0.2, "right": Q0 - 0.2}
     with session:

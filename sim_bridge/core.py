@@ -24,6 +24,7 @@ import numpy as np
 
 from motion_control.core import parameters
 from motion_control.core.controller import ANSWER_LABEL, SAFE_LABEL
+from motion_control.core.metrics import window_figures
 from motion_control.core.robots import BUILTIN_ROBOTS, builtin_urdf_path, resolve_urdf_path
 from motion_control.core.throttle import Throttle
 from sim_bridge.parameters import SIM
@@ -220,13 +221,9 @@ class SimCore:
 
     def diagnostics(self) -> dict[str, str]:
         """The simulator's health: steps, rejected commands, realtime misses and latency."""
-        lat = list(self.latency_us)
-
-        def pct(q):
-            return f"{np.percentile(lat, q):.1f}" if lat else "nan"
-
+        median, p99, _ = window_figures(self.latency_us, (50.0, 99.0))
         return {"mode": self.mode, "sim_time": f"{self.world.time:.3f}",
                 "steps": str(self.world.steps), "commands_rejected": str(self.rejected),
                 "reoffers": str(self.reoffers), "late_answers": str(self.late_answers),
                 "missed_periods": str(self.missed), "late_steps": str(self.late_steps),
-                "latency_us_median": pct(50), "latency_us_p99": pct(99)}
+                "latency_us_median": f"{median:.1f}", "latency_us_p99": f"{p99:.1f}"}

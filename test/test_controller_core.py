@@ -9,6 +9,7 @@ kills and the lockstep protocol between processes.
 from __future__ import annotations
 
 import math
+from collections import deque
 
 import numpy as np
 import pinocchio as pin
@@ -654,3 +655,17 @@ def test_loop_timing_reports_the_longest_publish_call():
     assert figures["publish_us_median"] == "20.0"
     assert figures["compute_us_median"] == "30.0"
     assert figures["period_us_median"] == "1000.0"
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 100, 5001])
+def test_window_figures_are_numpys_percentiles_and_the_max(n):
+    """/diagnostics' percentiles by a partial sort equal np.percentile's (linear
+    interpolation) on any window, ties included; an empty window gives NaN."""
+    from motion_control.core.metrics import window_figures
+
+    rng = np.random.default_rng(n)
+    for x in (rng.normal(size=n), rng.integers(0, 4, size=n).astype(float)):
+        got = window_figures(deque(x.tolist()), (0.0, 50.0, 99.0, 100.0))
+        np.testing.assert_allclose(got, [*np.percentile(x, [0, 50, 99, 100]), x.max()],
+                                   rtol=0, atol=1e-12)
+    assert all(np.isnan(window_figures([], (50.0, 99.0))))

@@ -39,6 +39,7 @@ from motion_control.core.follow import (
 )
 from motion_control.core.loop import ControlLoop, check_state
 from motion_control.core.method1 import Method1
+from motion_control.core.metrics import window_figures
 from motion_control.core.model import RobotModel
 from motion_control.core.task_trajectory import (
     TaskPoint,
@@ -94,19 +95,17 @@ class LoopTiming:
         self._t_prev = t_in
 
     def summary(self) -> dict[str, str]:
-        def pct(values, p):
-            return f"{np.percentile(values, p):.1f}" if values else "nan"
-
-        c, pr, pu = list(self.compute_us), list(self.period_us), list(self.publish_us)
-        return {"compute_us_median": pct(c, 50), "compute_us_p99": pct(c, 99),
-                "compute_us_max": f"{max(c):.1f}" if c else "nan",
-                "publish_us_median": pct(pu, 50),
-                # the longest publish call: the middleware can hold the command's write (seen:
-                # Fast DDS, 150-340 ms, on a 2-core machine running five ROS processes)
-                "publish_us_max": f"{max(pu):.1f}" if pu else "nan",
-                "period_us_median": pct(pr, 50), "period_us_p99": pct(pr, 99),
-                "period_us_max": f"{max(pr):.1f}" if pr else "nan",
-                "parameter_change_ms_max": f"{self.parameter_ms_max:.2f}"}
+        """The figures as text: median, p99 and max of each series (µs), "nan" when empty."""
+        out = {}
+        for name, values in (("compute_us", self.compute_us), ("publish_us", self.publish_us),
+                             ("period_us", self.period_us)):
+            median, p99, top = window_figures(values, (50.0, 99.0))
+            out |= {f"{name}_median": f"{median:.1f}", f"{name}_p99": f"{p99:.1f}",
+                    f"{name}_max": f"{top:.1f}"}
+        # publish_us_max, the longest publish call: the middleware can hold the command's
+        # write (Fast DDS, 60-350 ms, on a 2-core machine where several processes started)
+        out["parameter_change_ms_max"] = f"{self.parameter_ms_max:.2f}"
+        return out
 
     def __repr__(self) -> str:
         return f"LoopTiming({len(self.compute_us)} samples)"

@@ -10,12 +10,37 @@ One set of definitions, all norms (never one joint's value beside a norm):
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 NAN = float("nan")
+
+
+def window_figures(values: Collection[float], percents: Sequence[float]) -> list[float]:
+    """The ``percents`` percentiles (linear interpolation, as np.percentile) and then the
+    maximum of ``values``, or NaN for each when it is empty.
+
+    p-th percentile = x_(i) + f (x_(i+1) − x_(i)), i + f = p/100 (n − 1), x sorted: found by one
+    partial sort (np.partition) instead of a sort. /diagnostics computes these on the thread
+    that steps the loop, once a second, over windows of 5,000-20,000 samples (measured for
+    5,000: ~0.1 ms, against 1.1 ms for a list and an np.percentile call per figure, whose first
+    call in a process also costs ~9 ms).
+    """
+    n = len(values)
+    if not n:
+        return [NAN] * (len(percents) + 1)
+    a = np.fromiter(values, float, n)
+    pos = [p / 100.0 * (n - 1) for p in percents]
+    ranks = sorted({int(x) for x in pos} | {min(int(x) + 1, n - 1) for x in pos} | {n - 1})
+    part = np.partition(a, ranks)
+    out = []
+    for x in pos:
+        i = int(x)
+        lo, hi = float(part[i]), float(part[min(i + 1, n - 1)])
+        out.append(lo + (x - i) * (hi - lo))
+    return [*out, float(part[n - 1])]
 
 
 @dataclass

@@ -276,7 +276,9 @@ class ControllerCore:
 
     def period(self) -> float | None:
         """The measured state period (median of the last sim-time periods), or None."""
-        return float(np.median(self._dts)) if len(self._dts) >= 10 else None
+        # window_figures, not np.median: its first call imports numpy.ma (~8 ms, measured),
+        # and it is first called on the step path (the period check, a law switch)
+        return window_figures(self._dts, (50.0,))[0] if len(self._dts) >= 10 else None
 
     # ------------------------------------------------------------------ safety
     def _rebuild_at(self, q: np.ndarray, why: str) -> None:

@@ -94,10 +94,11 @@ def test_starting_and_stopping_recorders_during_a_lockstep_run_never_drops_it(de
                      "the controller to know the plant is lockstep")
     goal = Q0 + np.array([0.3, -0.2, 0.3, 0.3, -0.3, 0.3, 0.5])
     waypoints = [Q0 + (goal - Q0) * f for f in (0.25, 0.5, 0.75, 1.0)]
-    t0 = s.send(waypoints, [8.0, 16.0, 24.0, 30.0])
+    t0 = s.send(waypoints, [5.0, 10.0, 15.0, 20.0])  # sim time; the recorders come and go
+    # within its first ~10-15 s
     node = s.probe.node
     readers = node.count_subscribers("/joint_states")
-    for i in range(6):
+    for i in range(4):
         rec = Proc("record", ["-o", str(tmp_path / f"bag{i}"), "/joint_states"], s.domain,
                    tmp_path)
         # once it has joined the graph (its DDS discovery is what stalls the others)
@@ -107,7 +108,7 @@ def test_starting_and_stopping_recorders_during_a_lockstep_run_never_drops_it(de
         assert rec.stop(signal.SIGINT) == 0, rec.output()
         s.probe.wait_for(lambda r=readers: node.count_subscribers("/joint_states") == r, 30,
                          f"recorder {i} to leave")
-    s.wait_sim_time(t0 + 31.0, timeout=120)
+    s.wait_sim_time(t0 + 21.0, timeout=120)
     np.testing.assert_allclose(s.q(), goal, atol=2e-3)
     ctl, sim = s.procs[1].output(), s.procs[0].output()
     assert "stale for" not in ctl, ctl

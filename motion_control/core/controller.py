@@ -95,15 +95,16 @@ class LoopTiming:
         self._t_prev = t_in
 
     def summary(self) -> dict[str, str]:
-        """The figures as text: median, p99 and max of each series (µs), "nan" when empty."""
+        """The figures as text: median, p99 and max of each series (µs), "nan" when empty.
+
+        publish_us_max is the longest publish call: the middleware can hold the command's write
+        (Fast DDS, 60-350 ms, on a 2-core machine where several processes started)."""
         out = {}
         for name, values in (("compute_us", self.compute_us), ("publish_us", self.publish_us),
                              ("period_us", self.period_us)):
             median, p99, top = window_figures(values, (50.0, 99.0))
             out |= {f"{name}_median": f"{median:.1f}", f"{name}_p99": f"{p99:.1f}",
                     f"{name}_max": f"{top:.1f}"}
-        # publish_us_max, the longest publish call: the middleware can hold the command's
-        # write (Fast DDS, 60-350 ms, on a 2-core machine where several processes started)
         out["parameter_change_ms_max"] = f"{self.parameter_ms_max:.2f}"
         return out
 

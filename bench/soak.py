@@ -66,6 +66,23 @@ class Result:
     alive: bool = True
     parameter_ms_max: float = float("nan")  # the longest a law switch held the controller
     steps: int = 0  # states the controller answered
+    switch_times: list[float] = field(default_factory=list)  # run time of each law switch
+
+    def missed_apart(self) -> tuple[float, float, int]:
+        """(missed % of the periods away from the switches, extra missed periods per switch,
+        the switches counted) after the warm-up. The sim reports its count once a second, so
+        a switch at s reaches the windows ending in [s, s + 2): those are counted apart."""
+        w = [x for x in self.windows if x.t >= WARMUP]
+        quiet = [0, 0.0]
+        near = [0, 0.0]
+        for a, b in zip(w, w[1:], strict=False):
+            bucket = near if any(a.t - 1.0 < t <= b.t for t in self.switch_times) else quiet
+            bucket[0] += b.missed - a.missed
+            bucket[1] += b.t - a.t
+        switches = sum(1 for t in self.switch_times if w[0].t < t <= w[-1].t)
+        rate = quiet[0] / max(quiet[1], 1e-9)  # per second
+        extra = (near[0] - rate * near[1]) / max(switches, 1)
+        return 100 * rate / 1000, extra, switches
 
     def rss_growth(self) -> tuple[float, float]:
         """(sim, controller) RSS growth from the first window after warm-up to the last,
@@ -136,6 +153,7 @@ def run(sim_seconds: float, realtime: bool, seed: int = 1, log_dir: Path | None 
 
     from motion_control.cli.demo import stop
     from motion_control.core.model import RobotModel
+    from motion_control.ros.run import make_executor
 
     rng = np.random.default_rng(seed)
     domain = random.Random(time.time_ns() ^ os.getpid()).randrange(100, 200)
@@ -153,7 +171,9 @@ def run(sim_seconds: float, realtime: bool, seed: int = 1, log_dir: Path | None 
     ctx = rclpy.context.Context()
     rclpy.init(context=ctx, domain_id=domain)
     node = rclpy.create_node("soak", context=ctx)
-    ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
+    # the package's EventsExecutor: the soak's own node takes 4.4 % of a core with it, 10 %
+    # with a SingleThreadedExecutor (measured, 30 s), CPU the loop shares on 2 cores
+    ex = make_executor("events", ctx)
     ex.add_node(node)
     model = RobotModel.from_builtin("iiwa")
     T0 = model.frame_placement(Q0, FRAME)
@@ -208,6 +228,7 @@ def run(sim_seconds: float, realtime: bool, seed: int = 1, log_dir: Path | None 
         req = SetParameters.Request(parameters=[Parameter(name="controller", value=ParameterValue(
             type=ParameterType.PARAMETER_STRING, string_value=law))])
         fut = params.call_async(req)
+        result.switch_times.append(ex_time() - start)
         spin_until(fut.done, 10)
         if fut.done() and fut.result().results[0].successful:
             result.switches += 1
@@ -296,10 +317,15 @@ def main() -> int:
         print(f"  missed periods: {first:.2f}/s in the first third, {last:.2f}/s in the last")
         w = [x for x in r.windows if x.t >= WARMUP]
         ours = 100 * (w[-1].missed - w[0].missed) / max(1000 * (w[-1].t - w[0].t), 1)
+        apart, extra, switches = r.missed_apart()
         bare = bare_missed_pct(args.seconds)
         print(f"  missed {ours:.2f} % of periods after the warm-up; the bare two-process loop "
               f"(bench/bare_realtime.py) right after, as long: {bare:.2f} % "
               f"(ratio {ours / max(bare, 1e-9):.2f})")
+        print(f"  switches counted apart (the two 1 s windows each can reach): missed "
+              f"{apart:.2f} % away from them (ratio {apart / max(bare, 1e-9):.2f} to the bare "
+              f"loop), {extra:+.1f} missed periods per switch over that rate ({switches} "
+              f"switches)")
         print(f"  the longest a law switch held the controller's thread: "
               f"{r.parameter_ms_max:.2f} ms")
     for law, e in r.max_errors().items():

@@ -92,9 +92,13 @@ class _NoGuard:
     """The divergence guard's interface doing nothing: the step without the guard."""
 
     started = True
+    free = float("inf")
 
-    def observe(self, v_list, saturated, dt):
+    def observe(self, saturated, dt):
         return False
+
+    def check_speed(self, v):
+        pass
 
 
 def guard_bench(model: RobotModel, gains, states, repeats: int) -> None:

@@ -20,6 +20,14 @@ fi
 # control_msgs: the machine's own if the venv imports one, else built from interfaces/ (once;
 # a stamp says when the build is current)
 MC_VENV="$_mc_venv" bash "$_mc_root/scripts/build_interfaces.sh" --if-needed || return 1
+# the task laws' numba kernels into their on-disk cache (again whenever kernels.py changed), so
+# no controller compiles at start
+_mc_kernels="$_mc_root/motion_control/core/kernels.py"
+if [ ! -f "$_mc_venv/.mc-kernels" ] || [ "$_mc_kernels" -nt "$_mc_venv/.mc-kernels" ] || [ "$_mc_stamp" -nt "$_mc_venv/.mc-kernels" ]; then
+  "$_mc_venv/bin/python" -m motion_control.core.warm >&2 || return 1
+  touch "$_mc_venv/.mc-kernels"
+fi
+unset _mc_kernels
 export VIRTUAL_ENV="$_mc_venv"
 export PATH="$_mc_venv/bin:$PATH"
 export AMENT_PREFIX_PATH="$_mc_venv${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}"

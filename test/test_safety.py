@@ -257,29 +257,31 @@ def test_the_guard_window_rule_trips_on_saturation_without_progress():
     g.start()
     steps = int(round(WINDOW / H))
     for _ in range(steps - 1):
-        assert not g.observe([0.0, 0.0], True, H)
-    assert g.observe([0.0, 0.0], True, H)
+        assert not g.observe(True, H)
+    assert g.observe(True, H)
     assert g.close_window(0.5, 0.5)  # saturated all along, the arm no closer
     assert "got no closer to the reference (0.5 -> 0.5)" in g.reason
     g.reset()
     g.start()
     for _ in range(steps):
-        g.observe([0.0, 0.0], True, H)
+        g.observe(True, H)
     assert not g.close_window(0.5, 0.4)  # saturated, but closing in
     g.reset()
     g.start()
     for _ in range(steps):
-        g.observe([0.0, 0.0], False, H)
+        g.observe(False, H)
     assert not g.close_window(0.5, 0.6)  # no closer, but not saturated: a hard move
     g.reset()
     g.start()
     for k in range(steps):
-        g.observe([0.0, 0.0], k % 2 == 0, H)
+        g.observe(k % 2 == 0, H)
     assert not g.close_window(0.5, 0.6)  # saturated in half the steps only: below 90 %
     free = DivergenceGuard(np.array([0.0, 10.0]))  # a URDF velocity limit of 0: none
-    free.observe([50.0, 0.0], False, H)
+    assert free.free == 10.0
+    free.check_speed(np.array([50.0, 0.0]))
     assert free.reason is None
     g.reset()
-    assert not g.observe([9.9, -9.9], False, H) and g.reason is None  # below the limit
-    g.observe([0.0, -10.5], False, H)
+    g.check_speed(np.array([9.9, -9.9]))
+    assert g.reason is None  # below the limit
+    g.check_speed(np.array([0.0, -10.5]))
     assert "joint index 1 moves at -10.5 rad/s" in g.reason  # falling: a hard move, not a run-away

@@ -49,24 +49,26 @@ class DivergenceGuard:
         self._saturated = 0
         self.started = False  # the first window's start is known (``start``)
 
-    def observe(self, v_list: list[float], saturated: bool, dt: float) -> bool:
-        """One step: rule 1 on the state's q̇ (a list), and the window's count; True when a
-        window closes (call ``close_window`` then). The per-step cost: one call, two builtins
-        on a list of n floats, three additions (bench/bench_laws.py measures it)."""
-        free = self._free
-        if max(v_list) > free or min(v_list) < -free:
-            self._check_speed(v_list)
+    def observe(self, saturated: bool, dt: float) -> bool:
+        """One step's count for rule 2; True when a window closes (call ``close_window``
+        then). Rule 1 is ``check_speed``, which the loop calls only when some |q̇_i| passed
+        ``free``, the smallest limit (its kernel tells): per step this is three additions."""
         self._steps += 1
         self._saturated += saturated
         self._t += dt
         return self._t >= WINDOW
 
-    def _check_speed(self, v_list: list[float]) -> None:
-        """Rule 1, per joint, once some |q̇_i| passed the smallest limit."""
-        over = np.flatnonzero(np.abs(np.asarray(v_list)) > self.limit)
+    @property
+    def free(self) -> float:
+        """The smallest joint velocity limit (rad/s, inf: none): below it, rule 1 holds."""
+        return self._free
+
+    def check_speed(self, v: np.ndarray) -> None:
+        """Rule 1, per joint, for q̇ (n,): trips on the first joint beyond its own limit."""
+        over = np.flatnonzero(np.abs(v) > self.limit)
         if over.size:
             i = int(over[0])
-            self.reason = (f"joint index {i} moves at {v_list[i]:.3g} rad/s, beyond its URDF "
+            self.reason = (f"joint index {i} moves at {v[i]:.3g} rad/s, beyond its URDF "
                            f"velocity limit ({self.limit[i]:.3g} rad/s)")
 
     def start(self) -> None:

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
+from motion_control.core import kernels
 from motion_control.core.errors import StateError
 from motion_control.core.guard import DivergenceGuard
+from motion_control.core.kernels import CLAMPED, FAST, NOT_FINITE
 from motion_control.core.laws.base import ControlLaw
 
 
@@ -31,6 +31,7 @@ class ControlLoop:
         self.steps = 0
         self.guard = DivergenceGuard(law.robot.velocity_limit)
         self._window_q = np.zeros(n)  # where the arm was when the guard's window began
+        self._check = kernels.compiled("clamp_check")
 
     def set_effort_limit(self, limit: np.ndarray) -> None:
         """τ_max (n,), all > 0; inf means unlimited."""
@@ -41,8 +42,6 @@ class ControlLoop:
             raise ValueError(f"effort_limit must be 1 or {self.n} positive values, got "
                              f"{limit.tolist()}")
         self.upper, self.lower = limit, -limit
-        # |τ_i| ≤ min(τ_max) for all i cannot exceed any joint's limit: the clamp is skipped.
-        self._free = float(np.min(limit))
 
     def __repr__(self) -> str:
         return (f"ControlLoop({self.law.name}, n={self.n}, steps={self.steps}, "
@@ -62,26 +61,22 @@ class ControlLoop:
             raise StateError(f"state has {q.shape} positions and {v.shape} velocities; "
                              f"expected ({self.n},) each")
         tau = self._torque(q, v, q_d, v_d, a_d, dt)
-        # NaN/inf anywhere in the state propagate into τ, so one check on τ covers them all
-        # (built-in sum over a list is 3x cheaper than numpy for n = 7).
-        values = tau.tolist()
-        if not math.isfinite(sum(values)):
+        # NaN/inf anywhere in the state propagate into τ, so one check on τ covers them all;
+        # the clamp, the saturation and the guard's speed test are the same compiled pass.
+        out = np.empty(self.n)
+        guard = self.guard
+        code = self._check(tau, v, self.upper, guard.free, out)
+        if code & NOT_FINITE:
             self._raise_non_finite(q, v, q_d, v_d, a_d)
         self.steps += 1
-        free = self._free
-        guard = self.guard
         if not guard.started:
             guard.start()
             self._window_q = q.copy()
-        if max(values) <= free and min(values) >= -free:
-            if guard.observe(v.tolist(), False, dt):
-                self._close_window(q, q_d)
-            return tau.copy()
-        out = np.maximum(tau, self.lower)
-        np.minimum(out, self.upper, out=out)
-        saturated = bool((out != tau).any())
+        saturated = code & CLAMPED
         self.saturations += saturated
-        if guard.observe(v.tolist(), saturated, dt):
+        if code & FAST:
+            guard.check_speed(v)
+        if guard.observe(saturated, dt):
             self._close_window(q, q_d)
         return out
 

@@ -22,26 +22,18 @@ from typing import ClassVar
 import numpy as np
 import pinocchio as pin
 
+from motion_control.core import kernels
 from motion_control.core.errors import MotionControlError
-from motion_control.core.task_space import (
-    cross,
-    error_axis_angle,
-    error_quaternion,
-    euler_zyx,
-    euler_zyx_rate_matrix,
-    euler_zyx_rate_matrix_dot,
-    euler_zyx_rates,
-    quaternion_vector,
-    wrap_angle,
-)
 
 Result = tuple[np.ndarray, np.ndarray, np.ndarray]
 
 
 class OrientationRep:
-    """One orientation-error representation (see the module docstring)."""
+    """One orientation-error representation (see the module docstring). The arithmetic is
+    compiled (motion_control.core.kernels), selected by ``code``."""
 
     name: ClassVar[str] = ""
+    code: int = -1
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}()"
@@ -49,26 +41,19 @@ class OrientationRep:
     def evaluate(self, R: np.ndarray, w: np.ndarray, R_d: np.ndarray, w_d: np.ndarray,
                  dw_d: np.ndarray, kp: np.ndarray, kv: np.ndarray) -> Result:
         """(e_R, ė_R, ω̇*), each (3,); kp, kv (3,) the diagonal orientation gains."""
-        raise NotImplementedError
+        return kernels.orientation_error(self.code, R, w, R_d, w_d, dw_d, kp, kv)
 
     def rate_matrix(self, R: np.ndarray, R_d: np.ndarray) -> np.ndarray:
         """B (3, 3): ∂ė_R/∂(−ω), so J_a's rotational rows are B J_ω."""
-        raise NotImplementedError
+        return kernels.rate_matrix(self.code, R, R_d)
 
     def evaluate6(self, T: pin.SE3, V: np.ndarray, T_d: pin.SE3, V_d: np.ndarray,
                   A_d: np.ndarray, kp: np.ndarray, kv: np.ndarray) -> Result:
         """The 6-D (e, ė, ẍ*) = ([e_p; e_R], [ė_p; ė_R], [p̈*; ω̇*]) for poses T, T_d and
         base-frame [ṗ; ω], [p̈; ω̇]; kp, kv (6,). e_p = p_d − p, ė_p = ṗ_d − ṗ,
         p̈* = p̈_d + K_v ė_p + K_p e_p."""
-        e_R, de_R, a_R = self.evaluate(T.rotation, V[3:], T_d.rotation, V_d[3:], A_d[3:],
-                                       kp[3:], kv[3:])
-        e_p = T_d.translation - T.translation
-        de_p = V_d[:3] - V[:3]
-        a_p = kv[:3] * de_p
-        a_p += A_d[:3]
-        a_p += kp[:3] * e_p
-        return (np.concatenate((e_p, e_R)), np.concatenate((de_p, de_R)),
-                np.concatenate((a_p, a_R)))
+        return kernels.task_error(self.code, T.rotation, T.translation, V, T_d.rotation,
+                                  T_d.translation, V_d, A_d, kp, kv)
 
 
 class EulerZYX1(OrientationRep):
@@ -79,19 +64,7 @@ class EulerZYX1(OrientationRep):
     """
 
     name = "euler_zyx"
-
-    def evaluate(self, R, w, R_d, w_d, dw_d, kp, kv):
-        phi, phi_d = euler_zyx(R), euler_zyx(R_d)
-        dphi, dphi_d = euler_zyx_rates(phi, w), euler_zyx_rates(phi_d, w_d)
-        ddphi_d = euler_zyx_rates(phi_d, dw_d - euler_zyx_rate_matrix_dot(phi_d, dphi_d, dphi_d))
-        e = wrap_angle(phi_d - phi)
-        de = dphi_d - dphi
-        dw = euler_zyx_rate_matrix(phi).dot(ddphi_d + kv * de + kp * e)
-        dw += euler_zyx_rate_matrix_dot(phi, dphi, dphi)
-        return e, de, dw
-
-    def rate_matrix(self, R, R_d):
-        return np.linalg.inv(euler_zyx_rate_matrix(euler_zyx(R)))
+    code = kernels.EULER1
 
 
 class EulerZYX2(OrientationRep):
@@ -102,78 +75,33 @@ class EulerZYX2(OrientationRep):
     """
 
     name = "euler_zyx"
-
-    def evaluate(self, R, w, R_d, w_d, dw_d, kp, kv):
-        Rt = R.T
-        e = euler_zyx(Rt.dot(R_d))
-        de = euler_zyx_rates(e, Rt.dot(w_d - w))
-        inner = euler_zyx_rate_matrix(e).dot(kv * de + kp * e)
-        inner -= euler_zyx_rate_matrix_dot(e, de, de)
-        dw = dw_d - cross(w, w_d)
-        dw += R.dot(inner)
-        return e, de, dw
-
-    def rate_matrix(self, R, R_d):
-        return np.linalg.inv(euler_zyx_rate_matrix(euler_zyx(R.T @ R_d))) @ R.T
+    code = kernels.EULER2
 
 
 class AxisAngle(OrientationRep):
-    """e_R = log(Rᵀ R_d) = θ ω̂ (EE frame) or R θ ω̂ (base frame); the seed's rate."""
+    """e_R = log(Rᵀ R_d) = θ ω̂ (EE frame) or R θ ω̂ (base frame); the seed's rate.
+
+    Base frame: ė = ω_d − ω, B = I, ω̇* = ω̇_d + K_v ė + K_p e. EE frame: ė = Rᵀ(ω_d − ω),
+    B = Rᵀ, ω̇* = ω̇_d − ω × ω_d + R(K_v ė + K_p e).
+    """
 
     name = "axis_angle"
+    _codes: ClassVar[dict[str, int]] = {"base": kernels.AXIS_BASE, "ee": kernels.AXIS_EE}
 
     def __init__(self, frame: str = "base") -> None:
         self.frame = frame
+        self.code = self._codes[frame]
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.frame!r})"
 
-    def vector(self, R: np.ndarray, R_d: np.ndarray) -> np.ndarray:
-        """e_R in the EE frame."""
-        return error_axis_angle(R, R_d, "ee")
-
-    def vector_se3(self, T_e: pin.SE3) -> np.ndarray:
-        """e_R in the EE frame from T_e = T⁻¹ T_d (the same as ``vector``, cheaper)."""
-        return pin.log6(T_e).angular
-
-    def evaluate6(self, T, V, T_d, V_d, A_d, kp, kv):
-        if self.frame != "base":
-            return super().evaluate6(T, V, T_d, V_d, A_d, kp, kv)
-        # base frame: ė = V_d − V and ẍ* = A_d + K_v ė + K_p e in all six coordinates
-        e = np.concatenate((T_d.translation - T.translation,
-                            T.rotation.dot(self.vector_se3(T.actInv(T_d)))))
-        de = V_d - V
-        a = kv * de
-        a += A_d
-        a += kp * e
-        return e, de, a
-
-    def evaluate(self, R, w, R_d, w_d, dw_d, kp, kv):
-        v = self.vector(R, R_d)
-        if self.frame == "base":
-            # e = R v, ė = ω_d − ω, B = I: ω̇* = ω̇_d + K_v ė + K_p e
-            e, de = R.dot(v), w_d - w
-            return e, de, dw_d + kv * de + kp * e
-        # e = v, ė = Rᵀ(ω_d − ω), B = Rᵀ: ω̇* = ω̇_d − ω × ω_d + R(K_v ė + K_p e)
-        de = R.T.dot(w_d - w)
-        dw = dw_d - cross(w, w_d)
-        dw += R.dot(kv * de + kp * v)
-        return v, de, dw
-
-    def rate_matrix(self, R, R_d):
-        return np.eye(3) if self.frame == "base" else R.T.copy()
-
 
 class Quaternion(AxisAngle):
-    """e_R = vector part of quat(Rᵀ R_d), w ≥ 0 (EE frame) or R times it (base frame)."""
+    """e_R = vector part of quat(Rᵀ R_d), w ≥ 0 (EE frame) or R times it (base frame); the
+    rates as for axis-angle."""
 
     name = "quaternion"
-
-    def vector(self, R: np.ndarray, R_d: np.ndarray) -> np.ndarray:
-        return error_quaternion(R, R_d, "ee")
-
-    def vector_se3(self, T_e: pin.SE3) -> np.ndarray:
-        return quaternion_vector(T_e.rotation)
+    _codes: ClassVar[dict[str, int]] = {"base": kernels.QUAT_BASE, "ee": kernels.QUAT_EE}
 
 
 def make_orientation_error(name: str, euler_method: int = 1,

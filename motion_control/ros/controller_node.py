@@ -28,6 +28,7 @@ from motion_control.core.controller import (
 from motion_control.core.errors import MotionControlError
 from motion_control.core.model import RobotModel
 from motion_control.core.robots import BUILTIN_ROBOTS
+from motion_control.core.warm import load as load_kernels
 from motion_control.ros.follow_action import FollowJointTrajectoryServer
 from motion_control.ros.messages import (
     digest,
@@ -68,6 +69,9 @@ class ControllerNode(Node):
         # JTC's per-joint constraints.<joint>.trajectory and .goal, once the joints are known
         values.update(declare(self, parameters.joint_constraints(self.model.joint_names)))
         self.core = ControllerCore(self.model, values, self.get_logger())
+        # the task laws' compiled kernels, now: a switch to one never loads them in the loop
+        seconds = load_kernels(self.model)
+        self.get_logger().debug(f"task-law kernels loaded in {seconds:.2f} s")
         self.add_on_set_parameters_callback(self._on_set_parameters)
         n = self.model.n
         names = self.core.joint_names

@@ -156,10 +156,11 @@ class StopSignals:
 
 
 def freeze_startup_objects() -> None:
-    """Collect once, then move every object alive (modules, the model, rclpy's and Pinocchio's
-    bindings) out of the garbage collector's sight (gc.freeze): a full collection in the loop
-    then visits only what the run allocates. Measured in a controller process: a full
-    collection took 11 ms, ~0.001 ms after the freeze."""
+    """Collect once, then move every object alive (modules, the model, numba's registries) out
+    of the garbage collector's sight (gc.freeze): a full collection in the loop then visits only
+    what the run allocates. Measured in a controller process: a full collection took 25–30 ms
+    with the task-law kernels loaded (11 ms without), ~0.001 ms after the freeze. Under load
+    such pauses are the likeliest cause of commands missing a realtime sim's 0.1 s timeout."""
     gc.collect()
     gc.freeze()
 

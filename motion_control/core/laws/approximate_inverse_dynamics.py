@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from motion_control.core import kernels
 from motion_control.core.gains import Gains
 from motion_control.core.laws.base import ControlLaw, register
 from motion_control.core.model import Mismatch, RobotModel
@@ -36,11 +37,14 @@ class ApproximateInverseDynamics(ControlLaw):
         approx = robot.with_mismatch(self.mismatch)
         self.model, self.data = approx.model, approx.data
         self._zero = np.zeros(robot.n)
+        self._y = np.zeros(robot.n)
+        self._acceleration = kernels.compiled("joint_acceleration")
 
     def __repr__(self) -> str:
         return f"{super().__repr__()[:-1]}, {self.mismatch!r})"
 
     def torque(self, q, v, q_d, v_d, a_d, dt):
-        y = a_d + self.kv * (v_d - v) + self.kp * (q_d - q)
+        y = self._y
+        self._acceleration(q, v, q_d, v_d, a_d, self.kp, self.kv, y)  # q̈_d + K_v ė + K_p e
         v_model = self._zero if self.mismatch.drop_coriolis else v  # ĥ = ĝ(q) without C
         return pin.rnea(self.model, self.data, q, v_model, y)

@@ -5,27 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from motion_control.core import kernels
 from motion_control.core.errors import GainError
 from motion_control.core.gains import Gains
 from motion_control.core.laws.base import Integrator, register
-from motion_control.core.laws.task_base import LOCAL, TASK_DIM, TaskConfig, TaskLaw
+from motion_control.core.laws.task_base import LOCAL, TaskConfig, TaskLaw
 from motion_control.core.model import RobotModel
-from motion_control.core.task_space import (
-    cross,
-    manipulability,
-    manipulability_damping,
-    motion_cross,
-    spd_solve,
-)
-
-
-def body_twist(R_d: np.ndarray, V_d: np.ndarray, A_d: np.ndarray) -> tuple[np.ndarray, ...]:
-    """The desired body twist 𝒱_d = [R_dᵀ ṗ_d; R_dᵀ ω_d] and its derivative
-    𝒱̇_d = [R_dᵀ p̈_d − ω_b × v_b; R_dᵀ ω̇_d] (6,) each, from base-frame [ṗ; ω], [p̈; ω̇]."""
-    Vb = V_d.reshape(2, 3).dot(R_d)  # rows (R_dᵀ ṗ)ᵀ, (R_dᵀ ω)ᵀ
-    dVb = A_d.reshape(2, 3).dot(R_d)
-    dVb[0] -= cross(Vb[1], Vb[0])
-    return Vb.ravel(), dVb.ravel()
 
 
 @register
@@ -71,34 +56,19 @@ class SE3InverseDynamics(TaskLaw):
         self.integral.reset()
 
     def torque(self, q, v, T_d, V_d, A_d, dt):
-        T, J, V, drift = self._kinematics(q, v, LOCAL)
-        Vd_b, dVd_b = body_twist(T_d.rotation, V_d, A_d)
+        model, data, fid = self.model, self.data, self.fid
+        pin.forwardKinematics(model, data, q, v, self._zero)
+        T = pin.updateFramePlacement(model, data, fid)
+        pin.computeJointJacobians(model, data)
+        J = self.jacobian = pin.getFrameJacobian(model, data, fid, LOCAL)
+        drift = pin.getFrameAcceleration(model, data, fid, LOCAL).vector  # J̇q̇ (body)
         Te = T.actInv(T_d)
-        Ad = Te.action  # [Ad_{T⁻¹T_d}] (6, 6)
         X_e = pin.log6(Te).vector
-        adv = Ad.dot(Vd_b)
-        V_e = adv - V
-        y = Ad.dot(dVd_b)
-        y -= motion_cross(V, adv)  # − ad_𝒱 [Ad] 𝒱_d
-        y += self.tkp * X_e
-        y += self.tkv * V_e
-        if self.integrates:
-            y += self.tki * self.integral.add(X_e, dt)
-        self.error, self.error_rate = X_e, V_e
-        y -= drift
-        qdd0 = self._posture_acceleration(q, v)
-        if self.redundant:
-            y -= J.dot(qdd0)
-        JT = J.T
-        w, _ = manipulability(J.dot(JT))
-        lam2 = manipulability_damping(w, self.task.manipulability_threshold, self.task.damping)
-        self.manipulability, self.damping_sq = w, lam2
-        lam_inv = J.dot(pin.computeMinverse(self.model, self.data, q)).dot(JT)  # Λ⁻¹ = J M⁻¹ Jᵀ
-        if lam2 > 0.0:
-            lam_inv += lam2 * np.eye(TASK_DIM)
-        tau = spd_solve(lam_inv, y).dot(J)  # Jᵀ Λ (y − J̇q̇ − J q̈₀)
-        tau += pin.rnea(self.model, self.data, q, v, qdd0)
-        return tau
+        ki_term = self.tki * self.integral.add(X_e, dt) if self.integrates else self._zero6
+        kernels.se3_inverse_dynamics_torque(
+            self._params(q), Te.action, X_e, J, drift, T_d.rotation, q, v, V_d, A_d, ki_term,
+            pin.computeMinverse(model, data, q), self._out)
+        return self._result + pin.rnea(model, data, q, v, self._qdd0)
 
     def task_dynamics(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(Λ (6, 6), η (6,)) in the EE frame: Λ = (J M⁻¹ Jᵀ)⁻¹, η = Λ(J M⁻¹ h − J̇ q̇)."""

@@ -3,7 +3,7 @@ dynamics. The reference is the pose of ``task_frame``: T_d (a pin.SE3), the twis
 acceleration A_d (6,) as [ṗ_d; ω_d] and [p̈_d; ω̇_d] in the base frame (6-D vectors are
 linear first, then angular, as in Pinocchio and geometry_msgs/Twist).
 
-Small-matrix products use ndarray.dot: at these sizes it costs half of ``@`` here.
+Between the Pinocchio calls, each law's step is one compiled call (motion_control.core.kernels).
 
 The seed assumes a non-redundant arm away from singularities. Here J⁻¹ is applied as
 Jᵀ(J Jᵀ + λ² I)⁻¹ with λ = 0 above the manipulability threshold w₀ (so a 6-DoF arm runs the
@@ -19,14 +19,12 @@ from typing import ClassVar
 import numpy as np
 import pinocchio as pin
 
+from motion_control.core import kernels
 from motion_control.core.errors import GainError, ModelError
 from motion_control.core.gains import Gains, format_vector, per_joint, positive
 from motion_control.core.laws.base import ControlLaw
 from motion_control.core.model import RobotModel
 from motion_control.core.orientation import AxisAngle, OrientationRep
-from motion_control.core.task_space import (
-    damped_solve,
-)
 
 LWA, LOCAL = pin.LOCAL_WORLD_ALIGNED, pin.LOCAL
 TASK_DIM = 6
@@ -136,13 +134,29 @@ class TaskLaw(ControlLaw):
         self.posture = (None if task.posture is None
                         else per_joint("task.posture", task.posture, model.n).copy())
         self._posture_given = task.posture is not None
-        self.error = np.zeros(TASK_DIM)
-        self.error_rate = np.zeros(TASK_DIM)
-        self.manipulability = np.nan
-        self.damping_sq = 0.0
-        self.jacobian = np.zeros((TASK_DIM, model.n))
-        self._zero = np.zeros(model.n)
+        n = model.n
+        # the kernels' constants and results (motion_control.core.kernels: P and out)
+        self._P = kernels.params(task.orientation.code, task.manipulability_threshold,
+                                 task.damping, self.tkp, self.tkv, self.nkp, self.nkv,
+                                 np.zeros(n) if self.posture is None else self.posture)
+        self._out = np.zeros(2 * TASK_DIM + 2 + 2 * n)
+        self._out[2 * TASK_DIM] = np.nan
+        self.error, self.error_rate = self._out[:TASK_DIM], self._out[TASK_DIM:2 * TASK_DIM]
+        self._result = self._out[2 * TASK_DIM + 2:2 * TASK_DIM + 2 + n]  # τ or y (n,)
+        self._qdd0 = self._out[2 * TASK_DIM + 2 + n:]
+        self.jacobian = np.zeros((TASK_DIM, n))
+        self._zero = np.zeros(n)
         self._zero6 = np.zeros(TASK_DIM)
+
+    @property
+    def manipulability(self) -> float:
+        """w = sqrt(det J Jᵀ) at the last step (nan before the first)."""
+        return float(self._out[2 * TASK_DIM])
+
+    @property
+    def damping_sq(self) -> float:
+        """λ² of the damped inverse at the last step."""
+        return float(self._out[2 * TASK_DIM + 1])
 
     def torque(self, q: np.ndarray, v: np.ndarray, T_d: pin.SE3, V_d: np.ndarray,
                A_d: np.ndarray, dt: float) -> np.ndarray:
@@ -167,7 +181,7 @@ class TaskLaw(ControlLaw):
     def hold_posture(self, q: np.ndarray) -> None:
         """Make q (n,) the null-space posture unless ``task.posture`` fixed one."""
         if not self._posture_given:
-            self.posture = np.array(q, dtype=float)
+            self._set_posture(q)
 
     def pose(self, q: np.ndarray) -> pin.SE3:
         """T(q), the pose of the task frame in the base frame (a copy)."""
@@ -190,18 +204,14 @@ class TaskLaw(ControlLaw):
         self.jacobian = J
         return T, J, V, drift
 
-    def _posture_acceleration(self, q, v) -> np.ndarray:
-        """q̈₀ = K_p,n (q₀ − q) − K_v,n q̇ (n,) on a redundant arm, else 0."""
-        if not self.redundant:
-            return self._zero
-        if self.posture is None:
-            self.posture = np.array(q, dtype=float)
-        qdd0 = self.nkp * (self.posture - q)
-        qdd0 -= self.nkv * v
-        return qdd0
+    def _set_posture(self, q: np.ndarray) -> None:
+        self.posture = np.array(q, dtype=float)
+        n = self.robot.n
+        self._P[15 + 2 * n:] = self.posture
 
-    def _solve(self, J, b) -> np.ndarray:
-        """x = Jᵀ (J Jᵀ + λ² I)⁻¹ b (n,): J⁻¹ b on a 6-DoF arm away from singularities."""
-        x, self.manipulability, self.damping_sq = damped_solve(
-            J.dot(J.T), b, self.task.manipulability_threshold, self.task.damping)
-        return x.dot(J)
+    def _params(self, q: np.ndarray) -> np.ndarray:
+        """The kernels' P, with the null-space posture: the first configuration seen unless
+        one was set."""
+        if self.posture is None:
+            self._set_posture(q)
+        return self._P

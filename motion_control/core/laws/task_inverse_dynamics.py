@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pinocchio as pin
 
+from motion_control.core import kernels
 from motion_control.core.laws.base import register
 from motion_control.core.laws.task_base import LWA, TaskLaw
 
@@ -33,14 +34,13 @@ class TaskInverseDynamics(TaskLaw):
     name = "task_inverse_dynamics"
 
     def torque(self, q, v, T_d, V_d, A_d, dt):
-        T, J, V, drift = self._kinematics(q, v, LWA)
-        e, de, b = self.task.orientation.evaluate6(T, V, T_d, V_d, A_d, self.tkp, self.tkv)
-        b -= drift
-        self.error, self.error_rate = e, de
-        if not self.redundant:
-            return pin.rnea(self.model, self.data, q, v, self._solve(J, b))
-        qdd0 = self._posture_acceleration(q, v)
-        b -= J.dot(qdd0)
-        y = self._solve(J, b)
-        y += qdd0
-        return pin.rnea(self.model, self.data, q, v, y)
+        model, data, fid = self.model, self.data, self.fid
+        pin.forwardKinematics(model, data, q, v, self._zero)
+        T = pin.updateFramePlacement(model, data, fid)
+        pin.computeJointJacobians(model, data)
+        J = self.jacobian = pin.getFrameJacobian(model, data, fid, LWA)
+        drift = pin.getFrameClassicalAcceleration(model, data, fid, LWA).vector  # J̇q̇
+        kernels.task_inverse_dynamics_acceleration(self._params(q), T.homogeneous,
+                                                   T_d.homogeneous, J, drift, q, v, V_d, A_d,
+                                                   self._out)
+        return pin.rnea(model, data, q, v, self._result)

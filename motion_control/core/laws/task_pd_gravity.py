@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from motion_control.core import kernels
 from motion_control.core.laws.base import register
 from motion_control.core.laws.task_base import LWA, TaskLaw
 
@@ -37,21 +38,12 @@ class TaskPDGravity(TaskLaw):
         pin.forwardKinematics(model, data, q, v)
         T = pin.updateFramePlacement(model, data, fid)
         pin.computeJointJacobians(model, data)
-        J = pin.getFrameJacobian(model, data, fid, LWA)
-        self.jacobian = J
+        J = self.jacobian = pin.getFrameJacobian(model, data, fid, LWA)
         V = pin.getFrameVelocity(model, data, fid, LWA).vector
-        orient = self.task.orientation
-        e, de, _ = orient.evaluate6(T, V, T_d, self._zero6, self._zero6, self.tkp, self.tkv)
-        f = self.tkp * e
-        f += self.tkv * de  # K_p e − K_v ẋ: ė = −ẋ for a constant target
-        f[3:] = orient.rate_matrix(T.rotation, T_d.rotation).T.dot(f[3:])
-        tau = f.dot(J)
-        tau += pin.computeGeneralizedGravity(model, data, q)
-        self.error, self.error_rate = e, de
-        if self.redundant:
-            tau0 = pin.crba(model, data, q).dot(self._posture_acceleration(q, v))
-            tau0 -= self._solve(J, J.dot(tau0))
-            tau += tau0
-        else:
-            self.manipulability = abs(float(np.linalg.det(J)))
-        return tau
+        g = pin.computeGeneralizedGravity(model, data, q)
+        M = pin.crba(model, data, q) if self.redundant else self._no_mass
+        kernels.task_pd_gravity_torque(self._params(q), T.homogeneous, T_d.homogeneous, J, V,
+                                       q, v, g, M, self._out)
+        return self._result
+
+    _no_mass = np.zeros((0, 0))  # M is used only on a redundant arm

@@ -20,7 +20,7 @@ fi
 # control_msgs: the machine's own if the venv imports one, else built from interfaces/ (once;
 # a stamp says when the build is current)
 MC_VENV="$_mc_venv" bash "$_mc_root/scripts/build_interfaces.sh" --if-needed || return 1
-# the task laws' numba kernels into their on-disk cache (again whenever kernels.py changed), so
+# the control loop's numba kernels into their on-disk cache (again whenever kernels.py changed), so
 # no controller compiles at start
 _mc_kernels="$_mc_root/motion_control/core/kernels.py"
 if [ ! -f "$_mc_venv/.mc-kernels" ] || [ "$_mc_kernels" -nt "$_mc_venv/.mc-kernels" ] || [ "$_mc_stamp" -nt "$_mc_venv/.mc-kernels" ]; then

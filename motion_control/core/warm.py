@@ -63,4 +63,4 @@ def warm() -> float:
 
 
 if __name__ == "__main__":
-    print(f"task-law kernels compiled or loaded in {warm():.1f} s")
+    print(f"the loop's kernels compiled or loaded in {warm():.1f} s")

@@ -69,9 +69,10 @@ class ControllerNode(Node):
         # JTC's per-joint constraints.<joint>.trajectory and .goal, once the joints are known
         values.update(declare(self, parameters.joint_constraints(self.model.joint_names)))
         self.core = ControllerCore(self.model, values, self.get_logger())
-        # the task laws' compiled kernels, now: a switch to one never loads them in the loop
+        # the loop's compiled kernels, now: neither the first step nor a switch to a task law
+        # loads them in the loop
         seconds = load_kernels(self.model)
-        self.get_logger().debug(f"task-law kernels loaded in {seconds:.2f} s")
+        self.get_logger().debug(f"the loop's kernels loaded in {seconds:.2f} s")
         self.add_on_set_parameters_callback(self._on_set_parameters)
         n = self.model.n
         names = self.core.joint_names

@@ -138,6 +138,13 @@ class SimCore:
             self._answered = False
             self.steps_published += 1
 
+    @property
+    def awaiting_answer(self) -> bool:
+        """The state offered has no answer yet from a controller that is answering (a command
+        came within command_timeout): the answer may still come in this period."""
+        return (not self._answered and self.last_command is not None
+                and self.clock() - self._last_cmd_wall <= self.command_timeout)
+
     def start(self) -> None:
         """The first offer. In lockstep the first answer re-offers it (``on_command``): the
         controller that answered sees the state twice before the plant moves. (A duplicate sent

@@ -6,6 +6,7 @@ Publishes /joint_states (stamped in sim time) and /clock; takes /effort_controll
 
 from __future__ import annotations
 
+import math
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -16,7 +17,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from motion_control.ros.parameters import declare
-from motion_control.ros.run import apply_scheduling
+from motion_control.ros.run import DeferredWork, apply_scheduling
 from sim_bridge.core import STARTUP_REOFFER, SimCore, load_world
 from sim_bridge.parameters import SIM
 
@@ -37,6 +38,9 @@ class SimNode(Node):
         self._zeros_held = [0.0] * len(w.held)
         self._state_pub = self.create_publisher(JointState, "joint_states", 10)  # ns-relative
         self._clock_pub = self.create_publisher(ClockMsg, "/clock", 10)
+        # /clock and /diagnostics in a period's slack, never between a deadline and its
+        # step or between a state and its answer (run())
+        self.deferred = DeferredWork(self.slack)
         self.core = SimCore(w, values, self.get_logger(), self._publish_state,
                             self._state_pub.get_subscription_count)
         self.mode = self.core.mode
@@ -53,7 +57,8 @@ class SimNode(Node):
             self.create_timer(min(0.01, STARTUP_REOFFER / 5), self.core.check_lockstep,
                               clock=steady)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_timer(1.0, self._publish_diagnostics, clock=steady)
+        self.create_timer(1.0, lambda: self.deferred.due(self._publish_diagnostics),
+                          clock=steady)
         self.get_logger().info(f"{what}: {w.n} joints {w.joint_names}, {self.mode}, "
                                f"dt = {values['time_step']} s")
         apply_scheduling(values["realtime_priority"], values["cpu_affinity"], self.get_logger())
@@ -66,6 +71,16 @@ class SimNode(Node):
         if self._deadline is None:
             self._deadline = time.perf_counter() + self.world.config.time_step
         return self._deadline
+
+    def slack(self) -> float:
+        """s left before the next step for deferred work: realtime, once the state offered
+        has its answer (or no controller is answering), the time to the next deadline, else 0;
+        lockstep has no deadline (inf)."""
+        if self._deadline is None:
+            return math.inf
+        if self.core.awaiting_answer:
+            return 0.0
+        return self._deadline - time.perf_counter()
 
     def on_deadline(self) -> None:
         """realtime: the step due at next_deadline() (k·time_step); a period begun more than
@@ -93,8 +108,14 @@ class SimNode(Node):
         self._state_pub.publish(msg)  # first: the controller is waiting for it
         self.core.offered(reoffer)
         if self.publish_clock and not reoffer and self.world.steps % self.clock_every == 0:
-            self._clock.clock = stamp
-            self._clock_pub.publish(self._clock)
+            clock = self._clock.clock
+            clock.sec, clock.nanosec = stamp.sec, stamp.nanosec
+            # after the answer: in one process it would delay the controller's callback, and
+            # every use_sim_time node's clock callback with it
+            self.deferred.due(self._publish_clock)
+
+    def _publish_clock(self) -> None:
+        self._clock_pub.publish(self._clock)
 
     def _on_command(self, msg: Float64MultiArray) -> None:
         self.core.on_command(msg.layout.dim[0].label if msg.layout.dim else "", msg.data)

@@ -240,3 +240,90 @@ def test_refused_scheduling_is_a_warning_naming_what_to_change_and_the_node_runs
                 popen.kill()
                 code = popen.wait(5)
             assert code == 0
+
+
+class _Clock:
+    """A settable clock (s) for DeferredWork's starvation rule."""
+
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def test_deferred_work_waits_for_slack_does_each_job_once_and_never_starves():
+    """Off the step path: a job waits for IDLE_SLACK s of slack, is done once however often it
+    was marked meanwhile (the latest data, a dropped sample counted), oldest first, and after
+    STARVED s whatever the slack. Not attached to run()'s loop, a job is done at once."""
+    from motion_control.ros.run import IDLE_SLACK, STARVED, DeferredWork
+
+    clock, done = _Clock(), []
+
+    def job(name):
+        return lambda: done.append(name)
+
+    monitor, diagnostics = job("monitor"), job("diagnostics")
+    w = DeferredWork(lambda: 0.0, clock)
+    w.due(monitor)
+    assert done == ["monitor"]  # not attached: at once
+    done.clear()
+    w.attached = True
+    w.due(monitor)
+    w.due(diagnostics)
+    w.due(monitor)  # marked again before it ran: one sample dropped
+    assert done == [] and w.dropped == 1
+    assert not w.run_one(0.9 * IDLE_SLACK) and done == []  # too little slack left
+    assert w.run_one(IDLE_SLACK) and done == ["monitor"]  # the oldest first, one per turn
+    assert w.run_one(1.0) and done == ["monitor", "diagnostics"]
+    assert not w.run_one(1.0)  # nothing pending
+    w.due(diagnostics)
+    clock.t += 0.9 * STARVED
+    assert not w.run_one(0.0)
+    clock.t += 0.2 * STARVED  # no period had room for it: done anyway
+    assert w.run_one(0.0) and done[-1] == "diagnostics" and w.starved == 1
+
+
+def test_in_one_process_monitoring_and_clock_wait_until_the_sim_has_taken_the_command():
+    """The sim (realtime) and the controller on one executor, spun as run() spins them: the
+    monitor topics and /clock go out only once the sim holds the answer to its state (or
+    after STARVED s without a period that had room), and still at a tenth of the step rate."""
+    from motion_control.ros.controller_node import ControllerNode
+    from motion_control.ros.run import attach_deferred, run_deferred
+    from sim_bridge.node import SimNode
+
+    ctx = _context("--params-file", str(IIWA), "-p", "mode:=realtime")
+    sim = SimNode(context=ctx)
+    node = ControllerNode(context=ctx)
+    runs = {"monitor": [], "clock": []}
+    monitor, clock = node._publish_monitor, sim._publish_clock
+
+    def watched(name, job):
+        def run():
+            runs[name].append(not sim.core.awaiting_answer)  # the sim holds the answer
+            job()
+        return run
+
+    node._publish_monitor = watched("monitor", monitor)
+    sim._publish_clock = watched("clock", clock)
+    ex = make_executor("events", ctx)
+    ex.add_node(sim)
+    ex.add_node(node)
+    works = attach_deferred([sim, node])
+    try:
+        sim.next_deadline()
+        t0, steps0, states0 = time.perf_counter(), sim.world.steps, node.core.stats["states"]
+        while time.perf_counter() - t0 < 1.5:
+            spin_once_paced(ex, sim)
+            run_deferred(works, sim)
+        states = node.core.stats["states"] - states0
+        assert states >= 0.5 * (sim.world.steps - steps0) > 500  # the loop ran, answered
+        starved = sum(w.starved for w in works)
+        for name, seen in runs.items():
+            assert len(seen) >= 0.8 * states / 10, (name, len(seen), states)  # 100 Hz kept
+            assert sum(seen) + starved >= len(seen), (name, seen.count(False), starved)
+    finally:
+        ex.shutdown(timeout_sec=1.0)
+        node.destroy_node()
+        sim.destroy_node()
+        rclpy.try_shutdown(context=ctx)

@@ -4,6 +4,7 @@ it returns is published."""
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -40,9 +41,11 @@ from motion_control.ros.messages import (
     trajectory_points,
 )
 from motion_control.ros.parameters import declare
-from motion_control.ros.run import apply_scheduling
+from motion_control.ros.run import DeferredWork, apply_scheduling
 
 TASK_AXES = ["x", "y", "z", "rx", "ry", "rz"]  # names of ~/task_error's six entries
+#: s: deferred work runs this soon after a command went out (the next state is a period away)
+JUST_ANSWERED = 0.2e-3
 #: ~/trajectory_status: one answer per trajectory or target received, kept for late joiners
 STATUS_QOS = QoSProfile(depth=20, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -94,7 +97,13 @@ class ControllerNode(Node):
         self.follow = FollowJointTrajectoryServer(self, self.core, values["action_monitor_rate"])
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(WATCHDOG_PERIOD, self._watchdog, clock=steady)
-        self.create_timer(1.0, self._publish_diagnostics, clock=steady)
+        # monitoring, feedback and /diagnostics right after a command, in the period's slack
+        # (run()); in one process with a realtime sim, once the sim has taken the command
+        self.deferred = DeferredWork(self.slack)
+        self._t_answered = -math.inf
+        self._latest = (None, None)  # the stamp of the last state answered, and its law
+        self.create_timer(1.0, lambda: self.deferred.due(self._publish_diagnostics),
+                          clock=steady)
         self._cmd = Float64MultiArray()
         self._answer = MultiArrayDimension(label="", size=n, stride=n)
         self._cmd.layout.dim = [self._answer]
@@ -130,13 +139,27 @@ class ControllerNode(Node):
         self._answer.label = f"{ANSWER_LABEL}{stamp_to_ns(stamp)}"
         t_pub = time.perf_counter()
         self._cmd_pub.publish(self._cmd)
-        self.core.timing.add(t0, t_pub, time.perf_counter())
-        if self.core.monitor:
-            self._publish_monitor(stamp)
-        self.follow.after_command()
-
-    def _publish_monitor(self, stamp) -> None:
+        self._t_answered = time.perf_counter()
         core = self.core
+        core.timing.add(t0, t_pub, self._t_answered)
+        self._latest = (stamp, core.law)
+        if core.monitor:
+            self.deferred.due(self._publish_monitor)
+        if core.goal is not None:
+            self.deferred.due(self.follow.after_command)
+
+    def slack(self) -> float:
+        """s left for deferred work: inf right after a command went out (JUST_ANSWERED), else
+        0 (a state may be on its way)."""
+        return math.inf if time.perf_counter() - self._t_answered < JUST_ANSWERED else 0.0
+
+    def _publish_monitor(self) -> None:
+        """The monitor topics of the last state answered; nothing when the law changed since
+        (its values belong to the new law's next state)."""
+        stamp, law = self._latest
+        core = self.core
+        if law is not core.law:
+            return
         if core.law.space == "task":
             r, e = self._task_ref_msg, self._task_err_msg
             r.header.stamp = e.header.stamp = stamp

@@ -15,6 +15,10 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 SPIN_TIMEOUT = 0.1  # s. EventsExecutor here needs a timeout to hear other processes.
+#: s: deferred work starts only with at least this much of the period left before the next step
+IDLE_SLACK = 0.4e-3
+#: s: deferred work pending this long is done whatever the slack (no period has room for it)
+STARVED = 0.2
 
 
 def make_executor(kind: str = "events", context=None):
@@ -70,6 +74,72 @@ def wait_for_subscribers(node: Node, publishers, timeout: float) -> bool:
             return False
         rclpy.spin_once(node, timeout_sec=0.05)
     return True
+
+
+class DeferredWork:
+    """Monitoring kept off the step path, as realtime_tools' RealtimePublisher keeps it off
+    ros2_control's update: a node marks a job ``due``, and the spin loop of ``run`` does it in
+    the slack of a period (``run_one``): once the state's command is in, with at least
+    IDLE_SLACK s before the next step, one job per turn, oldest first. A job marked due again
+    while it waits is done once, on the latest data: a sample is dropped, never queued
+    (``dropped`` counts them). A job waiting STARVED s is done whatever the slack (``starved``
+    counts them).
+
+    A node spun by another executor (a container, a test) is not ``attached``: each job is done
+    at once, where it is marked due, as without deferral.
+    """
+
+    def __init__(self, slack: Callable[[], float], clock: Callable[[], float] = time.monotonic
+                 ) -> None:
+        self.slack = slack  # s before the node's next step is due (inf: no deadline)
+        self.clock = clock
+        self.attached = False
+        self.dropped = 0
+        self.starved = 0  # jobs done without the slack, after STARVED s
+        self._jobs: dict[Callable[[], None], float] = {}  # job -> when it was first marked
+
+    def __repr__(self) -> str:
+        return (f"DeferredWork(attached={self.attached}, pending={len(self._jobs)}, "
+                f"dropped={self.dropped}, starved={self.starved})")
+
+    def due(self, job: Callable[[], None]) -> None:
+        """Mark ``job`` to be done (at once when not attached)."""
+        if not self.attached:
+            job()
+        elif job in self._jobs:
+            self.dropped += 1
+        else:
+            self._jobs[job] = self.clock()
+
+    def run_one(self, slack: float) -> bool:
+        """Do the oldest pending job if ``slack`` s are left before the next step (at least
+        IDLE_SLACK) or it has waited STARVED s; True when one was done."""
+        if not self._jobs:
+            return False
+        job, since = next(iter(self._jobs.items()))
+        if slack < IDLE_SLACK:
+            if self.clock() - since < STARVED:
+                return False
+            self.starved += 1
+        del self._jobs[job]
+        job()
+        return True
+
+
+def attach_deferred(nodes: Sequence[Node]) -> list[DeferredWork]:
+    """The nodes' DeferredWork, attached: from now on the spin loop does their jobs."""
+    works = [n.deferred for n in nodes if isinstance(getattr(n, "deferred", None), DeferredWork)]
+    for w in works:
+        w.attached = True
+    return works
+
+
+def run_deferred(works: Sequence[DeferredWork], paced: Node | None) -> None:
+    """One turn of deferred work after a turn of the spin loop: at most one job per node, each
+    while the period has room (the paced node's slack when one steps at deadlines in this
+    process, else each node's own)."""
+    for w in works:
+        w.run_one(paced.slack() if paced is not None else w.slack())
 
 
 def spin_once_paced(executor, paced: Node | None = None) -> None:
@@ -172,7 +242,8 @@ def run(factories: Sequence[Callable[[], Node]], args: Sequence[str] | None = No
 
     A node with ``next_deadline()`` returning a time.perf_counter() value (the realtime sim)
     has ``on_deadline()`` called when it is due, on the spinning thread, callbacks being
-    served until then."""
+    served until then. A node's ``deferred`` (DeferredWork) is done between turns, in the
+    slack of a period."""
     rclpy.init(args=list(sys.argv if args is None else args),
                signal_handler_options=SignalHandlerOptions.NO)
     nodes: list[Node] = []
@@ -190,9 +261,12 @@ def run(factories: Sequence[Callable[[], Node]], args: Sequence[str] | None = No
             freeze_startup_objects()
             paced = next((n for n in nodes if getattr(n, "next_deadline", lambda: None)()
                           is not None), None)
+            works = attach_deferred(nodes)
             while rclpy.ok() and not stop.requested:
                 try:
                     spin_once_paced(ex, paced)
+                    if works:
+                        run_deferred(works, paced)
                 except (KeyboardInterrupt, ExternalShutdownException):
                     break
                 except Exception as exc:  # noqa: BLE001 - a callback failed: keep the node up

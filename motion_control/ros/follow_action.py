@@ -111,10 +111,10 @@ class FollowJointTrajectoryServer:
         return FollowJointTrajectory.Result(error_code=outcome.code, error_string=outcome.text)
 
     def after_command(self) -> None:
-        """Called after each command is published: the active goal's feedback, when due
-        (every 1/action_monitor_rate s of wall clock). Sent after the command, it never delays
-        one; from a timer of its own it could run while a state waited for its answer (seen:
-        the lockstep loop 6 % slower at 20 Hz)."""
+        """Deferred work after a command while a goal is active (the node's DeferredWork):
+        the goal's feedback, when due (every 1/action_monitor_rate s of wall clock). Sent after
+        the command, it never delays one; from a timer of its own it could run while a state
+        waited for its answer (seen: the lockstep loop 6 % slower at 20 Hz)."""
         if self._active is None:  # set exactly while the core has a goal
             return
         now = time.perf_counter()

@@ -253,17 +253,22 @@ class _Clock:
 
 
 def test_deferred_work_waits_for_slack_does_each_job_once_and_never_starves():
-    """Off the step path: a job waits for IDLE_SLACK s of slack, is done once however often it
-    was marked meanwhile (the latest data, a dropped sample counted), oldest first, and after
-    STARVED s whatever the slack. Not attached to run()'s loop, a job is done at once."""
-    from motion_control.ros.run import IDLE_SLACK, STARVED, DeferredWork
+    """Off the step path: a job waits until the slack covers its usual duration (the median of
+    its last runs, INITIAL_COST before the first) plus IDLE_MARGIN; it is done once however
+    often it was marked meanwhile (the latest data, a dropped sample counted), oldest first,
+    and after STARVED s whatever the slack. Not attached to run()'s loop, a job is done at once."""
+    from motion_control.ros.run import IDLE_MARGIN, INITIAL_COST, STARVED, DeferredWork
 
     clock, done = _Clock(), []
 
-    def job(name):
-        return lambda: done.append(name)
+    def job(name, takes):
+        def run():
+            done.append(name)
+            clock.t += takes[0]
+        return run
 
-    monitor, diagnostics = job("monitor"), job("diagnostics")
+    monitor_takes, diagnostics_takes = [1e-4], [1e-3]
+    monitor, diagnostics = job("monitor", monitor_takes), job("diagnostics", diagnostics_takes)
     w = DeferredWork(lambda: 0.0, clock)
     w.due(monitor)
     assert done == ["monitor"]  # not attached: at once
@@ -273,11 +278,21 @@ def test_deferred_work_waits_for_slack_does_each_job_once_and_never_starves():
     w.due(diagnostics)
     w.due(monitor)  # marked again before it ran: one sample dropped
     assert done == [] and w.dropped == 1
-    assert not w.run_one(0.9 * IDLE_SLACK) and done == []  # too little slack left
-    assert w.run_one(IDLE_SLACK) and done == ["monitor"]  # the oldest first, one per turn
+    first = INITIAL_COST + IDLE_MARGIN
+    assert not w.run_one(0.99 * first) and done == []  # too little slack for an unknown job
+    assert w.run_one(first) and done == ["monitor"]  # the oldest first, one per turn
+    assert w.cost(monitor) == pytest.approx(1e-4)  # what its run took
     assert w.run_one(1.0) and done == ["monitor", "diagnostics"]
     assert not w.run_one(1.0)  # nothing pending
-    w.due(diagnostics)
+    w.due(monitor)  # now known to be short: it fits where an unknown job did not
+    assert w.run_one(1.01 * (1e-4 + IDLE_MARGIN)) and done[-1] == "monitor"
+    monitor_takes[0] = 5e-3  # one run preempted for 5 ms: the median of its runs holds
+    w.due(monitor)
+    assert w.run_one(1.0) and w.cost(monitor) == pytest.approx(1e-4)
+    w.due(monitor)
+    assert w.run_one(1.01 * (1e-4 + IDLE_MARGIN))
+    w.due(diagnostics)  # 1 ms long: 0.5 ms of slack is not enough
+    assert not w.run_one(5e-4)
     clock.t += 0.9 * STARVED
     assert not w.run_one(0.0)
     clock.t += 0.2 * STARVED  # no period had room for it: done anyway

@@ -5,8 +5,10 @@ from __future__ import annotations
 import gc
 import os
 import signal
+import statistics
 import sys
 import time
+from collections import deque
 from collections.abc import Callable, Sequence
 
 import rclpy
@@ -15,8 +17,11 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 SPIN_TIMEOUT = 0.1  # s. EventsExecutor here needs a timeout to hear other processes.
-#: s: deferred work starts only with at least this much of the period left before the next step
-IDLE_SLACK = 0.4e-3
+#: s: a deferred job starts only when the slack before the next step covers its usual duration
+#: (the median of its last COST_RUNS runs; INITIAL_COST before the first) plus this margin
+IDLE_MARGIN = 0.1e-3
+INITIAL_COST = 0.3e-3
+COST_RUNS = 8
 #: s: deferred work pending this long is done whatever the slack (no period has room for it)
 STARVED = 0.2
 
@@ -79,8 +84,9 @@ def wait_for_subscribers(node: Node, publishers, timeout: float) -> bool:
 class DeferredWork:
     """Monitoring kept off the step path, as realtime_tools' RealtimePublisher keeps it off
     ros2_control's update: a node marks a job ``due``, and the spin loop of ``run`` does it in
-    the slack of a period (``run_one``): once the state's command is in, with at least
-    IDLE_SLACK s before the next step, one job per turn, oldest first. A job marked due again
+    the slack of a period (``run_one``): once the state's command is in, when the time left
+    before the next step covers the job's usual duration plus IDLE_MARGIN (so a slower machine
+    waits for room, not for a fixed budget), one job per turn, oldest first. A job marked due again
     while it waits is done once, on the latest data: a sample is dropped, never queued
     (``dropped`` counts them). A job waiting STARVED s is done whatever the slack (``starved``
     counts them).
@@ -97,6 +103,8 @@ class DeferredWork:
         self.dropped = 0
         self.starved = 0  # jobs done without the slack, after STARVED s
         self._jobs: dict[Callable[[], None], float] = {}  # job -> when it was first marked
+        # job -> the durations of its last COST_RUNS runs (s)
+        self._runs: dict[Callable[[], None], deque[float]] = {}
 
     def __repr__(self) -> str:
         return (f"DeferredWork(attached={self.attached}, pending={len(self._jobs)}, "
@@ -111,18 +119,27 @@ class DeferredWork:
         else:
             self._jobs[job] = self.clock()
 
+    def cost(self, job: Callable[[], None]) -> float:
+        """The usual duration of ``job`` (s): the median of its last COST_RUNS runs, so a run
+        the scheduler preempted does not make it wait for a slack no period has;
+        INITIAL_COST before the first."""
+        runs = self._runs.get(job)
+        return statistics.median(runs) if runs else INITIAL_COST
+
     def run_one(self, slack: float) -> bool:
-        """Do the oldest pending job if ``slack`` s are left before the next step (at least
-        IDLE_SLACK) or it has waited STARVED s; True when one was done."""
+        """Do the oldest pending job if ``slack`` s before the next step cover its cost plus
+        IDLE_MARGIN, or it has waited STARVED s; True when one was done."""
         if not self._jobs:
             return False
         job, since = next(iter(self._jobs.items()))
-        if slack < IDLE_SLACK:
-            if self.clock() - since < STARVED:
+        now = self.clock()
+        if slack < self.cost(job) + IDLE_MARGIN:
+            if now - since < STARVED:
                 return False
             self.starved += 1
         del self._jobs[job]
         job()
+        self._runs.setdefault(job, deque(maxlen=COST_RUNS)).append(self.clock() - now)
         return True
 
 

@@ -80,9 +80,14 @@ def test_sim_killed_mid_trajectory_stops_motion_and_a_new_sim_is_taken_up_withou
     system.probe.wait_for(lambda: len(system.references) > n_ref + 300 and
                           len(system.states) > n_states + 300, 20, "the loop to run again")
     first = system.references[n_ref]
-    states = {stamp(s): s for s in system.states[n_states:]}
+    new_states = system.states[n_states:]
+    states = {stamp(s): s for s in new_states}
     st = states[stamp(first)]
-    np.testing.assert_array_equal(first.position, st.position[:7])  # holds where it is
+    # it holds where the arm was at the new sim's first state (the monitor topics may skip a
+    # state: a sample the controller had no slack for is dropped, never queued, so the first
+    # reference can be of the second state), and its torque is the law's at its own state
+    began = min(new_states, key=stamp)
+    np.testing.assert_array_equal(first.position, began.position[:7])
     np.testing.assert_allclose(first.effort, expected_torque(model, "inverse_dynamics", values,
                                                             st, first), atol=1e-9)
     g = model.gravity(np.array(st.position[:7]))

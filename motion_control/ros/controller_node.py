@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import time
+from typing import Any, NamedTuple
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -42,6 +43,25 @@ from motion_control.ros.messages import (
 )
 from motion_control.ros.parameters import declare
 from motion_control.ros.run import DeferredWork, apply_scheduling
+
+
+class Answered(NamedTuple):
+    """One answered state's monitor data: its stamp, the law, the state q, q̇ and reference
+    q_d (task laws: T_d, a pin.SE3), q̇_d, q̈_d, the torque (model order; the core replaces
+    these arrays at each state, never writes into them) and, for a task law, copies of its
+    pose error and rate (6,)."""
+
+    stamp: Any
+    law: Any
+    q: np.ndarray
+    v: np.ndarray
+    q_d: Any
+    v_d: np.ndarray
+    a_d: np.ndarray
+    tau: np.ndarray
+    error: np.ndarray | None
+    error_rate: np.ndarray | None
+
 
 TASK_AXES = ["x", "y", "z", "rx", "ry", "rz"]  # names of ~/task_error's six entries
 #: s: deferred work runs this soon after a command went out (the next state is a period away)
@@ -101,7 +121,7 @@ class ControllerNode(Node):
         # (run()); in one process with a realtime sim, once the sim has taken the command
         self.deferred = DeferredWork(self.slack)
         self._t_answered = -math.inf
-        self._latest = (None, None)  # the stamp of the last state answered, and its law
+        self._monitored: Answered | None = None  # what the next monitor publish reports
         self.create_timer(1.0, lambda: self.deferred.due(self._publish_diagnostics),
                           clock=steady)
         self._cmd = Float64MultiArray()
@@ -142,8 +162,14 @@ class ControllerNode(Node):
         self._t_answered = time.perf_counter()
         core = self.core
         core.timing.add(t0, t_pub, self._t_answered)
-        self._latest = (stamp, core.law)
         if core.monitor:
+            # what this command was computed from, kept now: the publish comes later, and a
+            # state the core takes meanwhile (refused, or a restarted sim's first) moves core.*
+            law = core.law
+            task = law.space == "task"
+            self._monitored = Answered(
+                stamp, law, core.q, core.v, core.q_d, core.v_d, core.a_d, core.tau,
+                law.error.copy() if task else None, law.error_rate.copy() if task else None)
             self.deferred.due(self._publish_monitor)
         if core.goal is not None:
             self.deferred.due(self.follow.after_command)
@@ -154,30 +180,30 @@ class ControllerNode(Node):
         return math.inf if time.perf_counter() - self._t_answered < JUST_ANSWERED else 0.0
 
     def _publish_monitor(self) -> None:
-        """The monitor topics of the last state answered; nothing when the law changed since
-        (its values belong to the new law's next state)."""
-        stamp, law = self._latest
-        core = self.core
-        if law is not core.law:
+        """The monitor topics of the last state answered when monitoring was due, from what
+        that command was computed from (``Answered``), stamped with that state's stamp."""
+        m = self._monitored
+        if m is None:
             return
-        if core.law.space == "task":
+        self._monitored = None
+        if m.law.space == "task":
             r, e = self._task_ref_msg, self._task_err_msg
-            r.header.stamp = e.header.stamp = stamp
-            e.header.frame_id = core.law.name
-            se3_to_pose(core.q_d, r.pose)
-            e.position, e.velocity = core.law.error.tolist(), core.law.error_rate.tolist()
+            r.header.stamp = e.header.stamp = m.stamp
+            e.header.frame_id = m.law.name
+            se3_to_pose(m.q_d, r.pose)
+            e.position, e.velocity = m.error.tolist(), m.error_rate.tolist()
             self._task_ref_pub.publish(r)
             self._task_err_pub.publish(e)
             return
-        o, r, e = core.out, self._ref_msg, self._err_msg
-        r.header.stamp = e.header.stamp = stamp
-        r.header.frame_id = e.header.frame_id = core.law.name  # the law that computed them
-        r.position, r.velocity = core.q_d[o].tolist(), core.v_d[o].tolist()
-        r.effort = core.tau[o].tolist()
-        e.position, e.velocity = (core.q_d - core.q)[o].tolist(), (core.v_d - core.v)[o].tolist()
+        o, r, e = self.core.out, self._ref_msg, self._err_msg
+        r.header.stamp = e.header.stamp = m.stamp
+        r.header.frame_id = e.header.frame_id = m.law.name  # the law that computed them
+        r.position, r.velocity = m.q_d[o].tolist(), m.v_d[o].tolist()
+        r.effort = m.tau[o].tolist()
+        e.position, e.velocity = (m.q_d - m.q)[o].tolist(), (m.v_d - m.v)[o].tolist()
         self._ref_pub.publish(r)
         self._err_pub.publish(e)
-        self.follow.publish_state(r, e)
+        self.follow.publish_state(r, e, m.q[o], m.v[o], m.a_d[o])
 
     def _answer_input(self, msg, topic: str, reason: str | None) -> None:
         """~/trajectory_status: what became of one input message (level OK: it runs; ERROR:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import time
 
+import numpy as np
 from action_msgs.msg import GoalStatus
 from control_msgs.action import FollowJointTrajectory
 from control_msgs.msg import JointTrajectoryControllerState
@@ -133,16 +134,18 @@ class FollowJointTrajectoryServer:
         self._active.publish_feedback(f)
 
     # -------------------------------------------------------------------- ~/controller_state
-    def publish_state(self, reference: JointState, error: JointState) -> None:
+    def publish_state(self, reference: JointState, error: JointState, q: np.ndarray,
+                      v: np.ndarray, a_d: np.ndarray) -> None:
         """~/controller_state at a joint law's state, from the ~/reference and ~/error just
-        filled for it (q_d, q̇_d, τ; e, ė, in the ``joints`` order), and q, q̇, q̈_d."""
-        core, s, o = self.core, self._state, self.core.out
+        filled for it (q_d, q̇_d, τ; e, ė) and that state's q, q̇, q̈_d (n,), all in the
+        ``joints`` order."""
+        s = self._state
         s.header.stamp = reference.header.stamp
         s.reference.positions = reference.position
         s.reference.velocities = reference.velocity
-        s.reference.accelerations = core.a_d[o].tolist()
-        s.feedback.positions = core.q[o].tolist()
-        s.feedback.velocities = core.v[o].tolist()
+        s.reference.accelerations = a_d.tolist()
+        s.feedback.positions = q.tolist()
+        s.feedback.velocities = v.tolist()
         s.error.positions = error.position
         s.error.velocities = error.velocity
         s.output.effort = reference.effort

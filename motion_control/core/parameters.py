@@ -218,7 +218,10 @@ NODE: tuple[Param, ...] = (
     Param("monitor_every", "int", 10,
           "publish ~/reference and ~/error (task laws: ~/task_reference, ~/task_error) on "
           "every N-th command (10: 100 Hz at 1 kHz; 1 publishes every command and costs "
-          "each of the two topics' readers one DDS write per step)", low=1),
+          "each of the two topics' readers one DDS write per step). Published in the "
+          "period's slack after the command, each sample the data of the state it answers; "
+          "a sample the loop had no slack for before the next one was due is dropped, never "
+          "queued", low=1),
     Param("executor", "string", "events",
           "the rclpy executor, read from the command line before the node exists",
           choices=("events", "single"), read_only=True),

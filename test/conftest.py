@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 
 import numpy as np
 import pytest
@@ -45,6 +46,16 @@ def iiwa() -> RobotModel:
 @pytest.fixture(scope="session")
 def pendulum() -> RobotModel:
     return RobotModel.from_builtin("pendulum")
+
+
+def _interrupt(signum, frame):
+    """SIGTERM (a CI timeout, a killed job) ends the run as Ctrl-C does: pytest then tears the
+    fixtures down, so no_process_left_behind stops the nodes (they run in sessions of their
+    own: a terminated pytest left a lockstep sim and controller spinning at full CPU)."""
+    raise KeyboardInterrupt
+
+
+signal.signal(signal.SIGTERM, _interrupt)
 
 
 @pytest.fixture(scope="session", autouse=True)

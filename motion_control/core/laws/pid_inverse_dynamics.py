@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pinocchio as pin
 
+from motion_control.core import kernels
 from motion_control.core.gains import Gains, routh_hurwitz
 from motion_control.core.laws.base import IntegratingLaw, register
+from motion_control.core.model import RobotModel
 
 
 @register
@@ -33,7 +36,13 @@ class PIDInverseDynamics(IntegratingLaw):
         super().check(gains)
         routh_hurwitz(gains.kp, gains.kv, gains.ki)
 
+    def __init__(self, robot: RobotModel, gains: Gains) -> None:
+        super().__init__(robot, gains)
+        self._y = np.zeros(robot.n)
+        self._acceleration = kernels.compiled("joint_acceleration")
+
     def torque(self, q, v, q_d, v_d, a_d, dt):
-        e = q_d - q
-        y = a_d + self.kv * (v_d - v) + self.kp * e + self.ki * self.integral.add(e, dt)
+        y = self._y
+        self._acceleration(q, v, q_d, v_d, a_d, self.kp, self.kv, y)  # q̈_d + K_v ė + K_p e
+        y += self.ki * self.integral.add(q_d - q, dt)
         return pin.rnea(self.model, self.data, q, v, y)

@@ -32,7 +32,8 @@ class DivergenceGuard:
         lim = np.asarray(velocity_limit, dtype=float)
         lim = np.where((lim > 0) & np.isfinite(lim), lim, np.inf)
         self.limit = lim
-        self._free = float(lim.min())  # |q̇_i| below every joint's limit: nothing to check
+        #: the smallest limit (rad/s, inf: none): |q̇_i| below it on every joint, rule 1 holds
+        self.free = float(lim.min())
         self.reason: str | None = None
         self.reset()
 
@@ -57,11 +58,6 @@ class DivergenceGuard:
         self._saturated += saturated
         self._t += dt
         return self._t >= WINDOW
-
-    @property
-    def free(self) -> float:
-        """The smallest joint velocity limit (rad/s, inf: none): below it, rule 1 holds."""
-        return self._free
 
     def check_speed(self, v: np.ndarray) -> None:
         """Rule 1, per joint, for q̇ (n,): trips on the first joint beyond its own limit."""

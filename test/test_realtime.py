@@ -165,13 +165,27 @@ def test_by_default_the_monitor_topics_carry_every_tenth_command():
         rclpy.try_shutdown(context=ctx)
 
 
-def _scheduling(pid: int) -> tuple[set[int], set[frozenset[int]]]:
-    """The scheduling policies and CPU sets of every thread of a process."""
+def _scheduling(pid: int, skip: str = "") -> tuple[set[int], set[frozenset[int]]]:
+    """The scheduling policies and CPU sets of every thread of a process (but those whose
+    name, /proc/<pid>/task/<tid>/comm, is ``skip``)."""
     policies, cpus = set(), set()
     for tid in os.listdir(f"/proc/{pid}/task"):
+        with open(f"/proc/{pid}/task/{tid}/comm") as fh:
+            if skip and fh.read().strip() == skip:
+                continue
         policies.add(os.sched_getscheduler(int(tid)))
         cpus.add(frozenset(os.sched_getaffinity(int(tid))))
     return policies, cpus
+
+
+def _thread_policies(pid: int, name: str) -> list[int]:
+    """The scheduling policy of each thread of a process named ``name``."""
+    out = []
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        with open(f"/proc/{pid}/task/{tid}/comm") as fh:
+            if fh.read().strip() == name:
+                out.append(os.sched_getscheduler(int(tid)))
+    return out
 
 
 def _may_use_fifo() -> bool:
@@ -196,8 +210,16 @@ def test_realtime_priority_and_cpu_affinity_apply_to_every_thread(executable, tm
         while "scheduling:" not in p.output() and p.alive() and time.monotonic() < end:
             time.sleep(0.1)
         assert "SCHED_FIFO priority 10" in p.output() and "pinned to CPU 0" in p.output()
-        policies, cpus = _scheduling(p.popen.pid)
+        policies, cpus = _scheduling(p.popen.pid, skip="parameters")
         assert policies == {os.SCHED_FIFO} and cpus == {frozenset({0})}
+        # the controller's parameter thread (motion_control.ros.parameter_thread) is not
+        # realtime: a law switch's build there never preempts the loop's CPU
+        expected = [os.SCHED_OTHER] if executable == "controller" else []
+        end = time.monotonic() + 10  # it starts after the scheduling is applied
+        while _thread_policies(p.popen.pid, "parameters") != expected and \
+                time.monotonic() < end:
+            time.sleep(0.05)
+        assert _thread_policies(p.popen.pid, "parameters") == expected
     finally:
         assert p.stop() == 0
 

@@ -79,9 +79,12 @@ def test_sim_killed_mid_trajectory_stops_motion_and_a_new_sim_is_taken_up_withou
     system.start_sim("-p", "wait_for_subscribers:=2")
     system.probe.wait_for(lambda: len(system.references) > n_ref + 300 and
                           len(system.states) > n_states + 300, 20, "the loop to run again")
-    first = system.references[n_ref]
     new_states = system.states[n_states:]
     states = {stamp(s): s for s in new_states}
+    # the first reference of the new sim's states: the killed sim's last sample can still come
+    # after the zero command (a deferred sample waits up to run.STARVED for a slack that no
+    # command opens any more), stamped with its own state's time
+    first = next(r for r in system.references[n_ref:] if stamp(r) in states)
     st = states[stamp(first)]
     # it holds where the arm was at the new sim's first state (the monitor topics may skip a
     # state: a sample the controller had no slack for is dropped, never queued, so the first

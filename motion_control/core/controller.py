@@ -17,8 +17,8 @@ import logging
 import math
 import time
 from collections import deque
-from collections.abc import Callable, Mapping, Sequence
-from typing import Any
+from collections.abc import Callable, Generator, Mapping, Sequence
+from typing import Any, NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -127,6 +127,23 @@ def check_frame_id(frame_id: str, base: str) -> None:
                               f"{base!r}; poses must be given in it")
 
 
+class ParameterChange(NamedTuple):
+    """A set of parameter changes accepted whole (ControllerCore.accept_parameters), ready to
+    apply: the changes, those of them the law depends on, the law built from them (None when
+    none does) and the name of the law in force when it was accepted."""
+
+    changes: dict[str, Any]
+    law_changes: dict[str, Any]
+    built: settings.Built | None
+    law_before: str
+
+    def describe(self) -> str:
+        """The log line of an applied change."""
+        if self.built is None:
+            return f"applied {self.changes}"
+        return f"applied {self.law_changes}; law {self.law_before} -> {self.built.describe()}"
+
+
 class ControllerCore:
     """One controller: ``on_state`` → the command; trajectories, targets and parameter changes
     in; ``watchdog`` and ``diagnostics`` when the node's timers ask.
@@ -226,7 +243,42 @@ class ControllerCore:
 
     # ------------------------------------------------------------------ parameters
     def set_parameters(self, changes: Mapping[str, Any]) -> str | None:
-        """Apply a set of parameter changes whole, or none of them: None, or the reason."""
+        """Apply a set of parameter changes whole, or none of them: None, or the reason.
+        ``accept_parameters`` then ``apply_parameters``, on one thread."""
+        try:
+            change = self.accept_parameters(changes)
+        except MotionControlError as exc:
+            return str(exc)
+        self.apply_parameters(change)
+        if change.built is not None:
+            self.log.info(change.describe())
+        return None
+
+    def accept_parameters(self, changes: Mapping[str, Any]) -> ParameterChange:
+        """``accept_steps`` run to the end: the accepted change, or the MotionControlError."""
+        steps = self.accept_steps(changes)
+        while True:
+            try:
+                next(steps)
+            except StopIteration as done:
+                return done.value
+
+    def accept_steps(self, changes: Mapping[str, Any]
+                     ) -> Generator[None, None, ParameterChange]:
+        """Validate a set of parameter changes as the whole configuration they make, and build
+        the law it describes (derived at the last state, checked at the measured period): the
+        verdict, and what ``apply_parameters`` puts in force. Raises the MotionControlError
+        naming what to change (logged as a warning); nothing is applied.
+
+        The costly part of a switch (the gains, the law, the stability check: ~1 ms in-process,
+        several live) is here, in steps (a generator, settings.build_steps): the node runs one
+        step per period, in the slack after a command. Until the last step it only reads the
+        core (the configuration and period at its start); the last keeps the law values
+        accepted, so the next change is validated on top of this one even before it is
+        applied."""
+        q = self.q if self.reference is not None else None
+        period = self.period()
+        values = self._values
         try:
             for name in changes:
                 p = parameters.BY_NAME.get(name)
@@ -243,32 +295,37 @@ class ControllerCore:
             law_changes = {k: v for k, v in changes.items() if k in settings.DEFAULTS}
             built = None
             if law_changes:
-                q = self.q if self.reference is not None else None
-                built = settings.build(self.model, {**self._values, **law_changes}, q,
-                                       self.period())
+                built = yield from settings.build_steps(self.model, {**values, **law_changes},
+                                                        q, period)
         except MotionControlError as exc:
             self.log.warning(f"refused {dict(changes)}: {exc}")
-            return str(exc)
+            raise
+        self._values = {**self._values, **law_changes}
+        return ParameterChange(dict(changes), law_changes, built, self.loop.law.name)
+
+    def apply_parameters(self, change: ParameterChange) -> None:
+        """Put an accepted change in force (on the loop's thread, between two states; cannot
+        fail): node settings, the new law bumpless (the reference goes on, integrators
+        restart), the safe hold left. A switch to a task law ends an active goal."""
+        changes = change.changes
         self.state_timeout = float(changes.get("state_timeout", self.state_timeout))
         self.monitor_every = int(changes.get("monitor_every", self.monitor_every))
         self._follow.update({k: v for k, v in changes.items() if k in self._follow})
+        built = change.built
         if built is None:
-            return None
+            return
         if built.law.space == "task" and self.goal is not None:
             self._end_goal(Outcome("aborted", INVALID_GOAL, f"Aborted: the controller switched "
                                    f"to the task-space law {built.law.name}"))
         old = self.loop.law
-        self._values.update(law_changes)
         self._built = built  # first: hold() takes the new task_frame
         if built.law.space != old.space and self.reference is not None:
             self.hold(self.q)  # joint <-> task: the new space's reference holds q
         if self.reference is not None:
             built.law.hold_posture(self.q)
-        self._apply(built)  # bumpless: the reference goes on, integrators restart
+        self._apply(built)
         if self.tripped is not None and self.reference is not None:
             self._clear_trip("a parameter change")
-        self.log.info(f"applied {law_changes}; law {old.name} -> {built.describe()}")
-        return None
 
     def _apply(self, built: settings.Built) -> None:
         self.loop.set_law(built.law)

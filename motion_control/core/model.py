@@ -153,6 +153,15 @@ class RobotModel:
             return cls.from_builtin(robot, joints)
         raise ModelError("no model given: set robot_description, urdf_path or robot")
 
+    def with_own_data(self) -> RobotModel:
+        """The same model with a ``pin.Data`` of its own: what is computed with it never
+        overwrites this one's data (a law built in steps between the steps of the law in force,
+        each law stepping on its own)."""
+        other = object.__new__(RobotModel)
+        other.__dict__.update(self.__dict__)
+        other.data = self.model.createData()
+        return other
+
     def with_mismatch(self, mismatch: Mismatch) -> RobotModel:
         """A copy whose inertias differ as ``mismatch`` says (for approximate inverse dynamics)."""
         if not (np.isfinite(mismatch.mass_scale) and mismatch.mass_scale > 0):

@@ -6,7 +6,7 @@ configuration it would produce: either every value is applied or none is.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Generator, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -122,7 +122,23 @@ def _given_or_derived(name: str, value: Any, derived: np.ndarray, n: int,
 
 def build(model: RobotModel, values: Mapping[str, Any], q: np.ndarray | None = None,
           period: float | None = None) -> Built:
-    """Validate ``values`` (DEFAULTS overridden) as a whole and build the law they describe.
+    """Validate ``values`` (DEFAULTS overridden) as a whole and build the law they describe:
+    ``build_steps`` run to the end (see there)."""
+    steps = build_steps(model, values, q, period)
+    while True:
+        try:
+            next(steps)
+        except StopIteration as done:
+            return done.value
+
+
+def build_steps(model: RobotModel, values: Mapping[str, Any], q: np.ndarray | None = None,
+                period: float | None = None) -> Generator[None, None, Built]:
+    """Validate ``values`` (DEFAULTS overridden) as a whole and build the law they describe, in
+    steps: a generator that yields between the parts of the work (the gains, the task settings,
+    the law, the loops to check, each loop's check; each ~0.05–0.3 ms in-process) and returns
+    the Built. The controller runs one step per period in the slack after a command, so a
+    switch never holds the loop for the whole build (``build`` runs them all at once).
 
     Gains left at 0 are derived at the configuration q (n,) (default: reference_configuration);
     when q is given (the arm's configuration is known), the law's sampled closed loop,
@@ -130,7 +146,11 @@ def build(model: RobotModel, values: Mapping[str, Any], q: np.ndarray | None = N
     ``stability_margin``: a configuration the arm is not in proves nothing, so the controller
     checks at its first state and on every change after it. Raises a MotionControlError naming
     what to change.
+
+    Everything is computed on a ``pin.Data`` of the law's own (RobotModel.with_own_data), never
+    on ``model.data``: the steps of a build run between the steps of the law in force.
     """
+    model = model.with_own_data()
     check = q is not None
     v = {**DEFAULTS, **values}
     name = v["controller"]
@@ -151,6 +171,7 @@ def build(model: RobotModel, values: Mapping[str, Any], q: np.ndarray | None = N
     omega = per_joint("natural_frequency", omega_v, n)
     zeta = per_joint("damping_ratio", zeta_v, n)
     derived: set[str] = set()
+    yield
     if np.all(omega > 0):  # make_gains above refused a mix of 0 and positive ω
         d = derive_joint_gains(name, model.mass_matrix(q), omega, zeta)
     else:  # ω = 0 on every joint: kp, kv (and ki) must be given
@@ -180,10 +201,14 @@ def build(model: RobotModel, values: Mapping[str, Any], q: np.ndarray | None = N
         payload_link=v["approximate.payload_link"],
         drop_coriolis=v["approximate.drop_coriolis"],
     )
+    yield
     task = task_config(model, v, name, q, derived)
+    yield
     law = make_law(name, model, gains, mismatch=mismatch, task=task)
     if margin and check:
+        yield
         for loop in law_loops(law, q, derived):
+            yield
             check_loop(loop, period, margin, name)
     return Built(law, limit, v["stale_command"], derived, q.copy(), period, task,
                  v["task.method1_rates"])

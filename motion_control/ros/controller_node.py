@@ -5,7 +5,10 @@ it returns is published."""
 from __future__ import annotations
 
 import math
+import threading
 import time
+from collections import deque
+from collections.abc import Callable, Generator
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -26,6 +29,7 @@ from motion_control.core.controller import (
     SAFE_LABEL,
     WATCHDOG_PERIOD,
     ControllerCore,
+    ParameterChange,
 )
 from motion_control.core.errors import MotionControlError
 from motion_control.core.model import RobotModel
@@ -41,6 +45,7 @@ from motion_control.ros.messages import (
     task_points,
     trajectory_points,
 )
+from motion_control.ros.parameter_thread import ParameterThread
 from motion_control.ros.parameters import declare
 from motion_control.ros.run import DeferredWork, apply_scheduling
 
@@ -66,6 +71,9 @@ class Answered(NamedTuple):
 TASK_AXES = ["x", "y", "z", "rx", "ry", "rz"]  # names of ~/task_error's six entries
 #: s: deferred work runs this soon after a command went out (the next state is a period away)
 JUST_ANSWERED = 0.2e-3
+#: s: the parameter thread waits at most this long for the loop thread's verdict on a change
+#: (states at 1 kHz: one step per period, ~10 ms; none: the watchdog's next tick)
+APPLY_TIMEOUT = 5.0
 #: ~/trajectory_status: one answer per trajectory or target received, kept for late joiners
 STATUS_QOS = QoSProfile(depth=20, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -82,11 +90,65 @@ def load_model(values: dict) -> RobotModel:
                            values["robot"] if from_robot else "", joints)
 
 
+class HandedChange:
+    """A set of parameter changes the parameter thread handed to the loop thread: the steps of
+    its validation (ControllerCore.accept_steps), then its verdict, which the parameter thread
+    waits for (``wait``); the loop thread runs the steps (``step``)."""
+
+    def __init__(self, steps: Generator[None, None, ParameterChange]) -> None:
+        self.steps = steps
+        self.result: ParameterChange | str | None = None  # the change applied, or the reason
+        self._done = threading.Event()
+        self._lock = threading.Lock()  # a step against a cancel: one or the other
+        self._cancelled = False
+
+    def __repr__(self) -> str:
+        state = ("cancelled" if self._cancelled else "pending" if self.result is None else
+                 "applied" if isinstance(self.result, ParameterChange) else "refused")
+        return f"HandedChange({state})"
+
+    def step(self, apply: Callable[[ParameterChange], None]) -> bool:
+        """Run one step (on the loop thread); at the last, ``apply`` the change. True when it
+        is over: applied, refused or cancelled."""
+        with self._lock:
+            if self._cancelled:
+                return True
+            try:
+                next(self.steps)
+                return False
+            except StopIteration as done:
+                apply(done.value)
+                self.result = done.value
+            except MotionControlError as exc:
+                self.result = str(exc)
+            self._done.set()
+            return True
+
+    def wait(self, timeout: float) -> ParameterChange | str | None:
+        """The verdict (the change applied, or the reason it was refused); None when the loop
+        did not finish within ``timeout`` s, and then it never will (cancelled)."""
+        if not self._done.wait(timeout):
+            self.cancel()
+        return self.result
+
+    def cancel(self) -> None:
+        """Never apply it, unless it already was."""
+        with self._lock:
+            if self.result is None:
+                self._cancelled = True
+        self._done.set()
+
+
 class ControllerNode(Node):
     """The motion_controller node: topics and timers around a ControllerCore."""
 
     def __init__(self, **kwargs) -> None:
-        super().__init__("motion_controller", **kwargs)
+        # the parameter services are served on a thread of their own (ParameterThread)
+        super().__init__("motion_controller", start_parameter_services=False, **kwargs)
+        self._params: ParameterThread | None = None
+        #: changes the parameter thread handed over, oldest first, until the loop thread has
+        #: run their steps (_advance)
+        self._handed: deque[HandedChange] = deque()
         values = declare(self, parameters.CONTROLLER)
         self.model = load_model(values)
         # JTC's per-joint constraints.<joint>.trajectory and .goal, once the joints are known
@@ -138,13 +200,56 @@ class ControllerNode(Node):
             f"{np.round(self.core.loop.upper, 3).tolist()}; {self.core.describe()} (gains "
             f"derived again at the first state)")
         apply_scheduling(values["realtime_priority"], values["cpu_affinity"], self.get_logger())
+        self._params = ParameterThread(self)  # after the scheduling: it is not realtime
+
+    def destroy_node(self) -> None:
+        if self._params is not None:
+            for handed in list(self._handed):
+                handed.cancel()
+            self._params.close()
+            self._params = None
+        super().destroy_node()
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        """The verdict on a set of changes. On the parameter thread (``ros2 param set``) the
+        work is handed to the loop thread, which validates, builds and checks the new law one
+        step per period in the slack after a command and applies it (``_advance``), while this
+        thread waits; called on the loop thread itself (the node's own code, a test), it is
+        done at once."""
+        changes = {p.name: p.value for p in params}
+        if self._params is None or not self._params.is_current():
+            try:
+                change = self.core.accept_parameters(changes)
+            except MotionControlError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+            self.core.apply_parameters(change)
+        else:
+            handed = HandedChange(self.core.accept_steps(changes))
+            self._handed.append(handed)
+            result = handed.wait(APPLY_TIMEOUT)
+            if result is None:
+                return SetParametersResult(successful=False, reason=(
+                    f"the control loop did not take the change within {APPLY_TIMEOUT:g} s; "
+                    f"nothing was applied"))
+            if isinstance(result, str):
+                return SetParametersResult(successful=False, reason=result)
+            change = result
+        if change.built is not None:
+            self.get_logger().info(change.describe())
+        return SetParametersResult(successful=True)
+
+    def _advance(self) -> None:
+        """One step of the oldest change handed over by the parameter thread, due once per
+        command (_on_state); its last step applies it (parameter_change_ms_max: the longest one
+        step held the loop thread)."""
+        if not self._handed:
+            return
+        handed = self._handed[0]
         t0 = time.perf_counter()
-        reason = self.core.set_parameters({p.name: p.value for p in params})
+        if handed.step(self.core.apply_parameters):
+            self._handed.popleft()
         timing = self.core.timing
         timing.parameter_ms_max = max(timing.parameter_ms_max, (time.perf_counter() - t0) * 1e3)
-        return SetParametersResult(successful=reason is None, reason=reason or "")
 
     def _on_state(self, msg: JointState) -> None:
         t0 = time.perf_counter()
@@ -173,6 +278,8 @@ class ControllerNode(Node):
             self.deferred.due(self._publish_monitor)
         if core.goal is not None:
             self.deferred.due(self.follow.after_command)
+        if self._handed:
+            self.deferred.due(self._advance)
 
     def slack(self) -> float:
         """s left for deferred work: inf right after a command went out (JUST_ANSWERED), else
@@ -243,6 +350,9 @@ class ControllerNode(Node):
         self._answer_input(msg, "~/target_pose", reason)
 
     def _watchdog(self) -> None:
+        if self._handed and time.perf_counter() - self._t_answered > WATCHDOG_PERIOD:
+            while self._handed:  # no state is coming: the change must not wait for one
+                self._advance()
         command = self.core.watchdog()
         if command is not None:
             self._safe_cmd.data = command.tolist()

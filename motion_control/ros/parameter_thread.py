@@ -1,0 +1,107 @@
+"""A node's parameter services on a thread of their own, so the loop's thread never blocks on
+a parameter change's verdict.
+
+rclpy answers ``<node>/set_parameters`` with the verdict of the node's on-set-parameters
+callback, synchronously, on the thread that serves the service. A law switch's verdict is a
+build and a stability check, ~1 ms in-process and several live: served on the loop's thread it
+held the loop that long (4.4–7.0 ms measured, bench/bench_switch_latency.py). Here the services
+that ``ros2 param`` calls (``<node>/set_parameters`` ... ``/list_parameters``) are served from
+a hidden helper node (``_<node>_parameters``, in the node's namespace, which ``ros2 node list
+--all`` shows) spun by an executor of its own on a thread of its own. Its callbacks are rclpy's
+own ``ParameterService`` callbacks, bound to the real node, so the node's callback runs on this
+thread: the controller hands the work to its loop thread, which does it in steps in the slack
+of its periods, and waits for the verdict (ControllerNode._on_set_parameters).
+
+The work is not done on this thread: Python runs one thread at a time, and a second thread
+building the law delayed the loop thread's every wake-up (measured with a 0.5 ms sleep beside
+a thread running the build: 0.42 ms late in the median, 1.6 ms at p99, 4.4 ms at worst, with
+a switch interval of 0.1 ms; 27 ms in the median with Python's default 5 ms), and the
+misses around a switch did not go down (bench_switch_latency.py, 3 runs each way). What this
+thread does itself is rclpy's work around the verdict (~1–2 ms of CPU per request, measured).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import threading
+import weakref
+from contextlib import suppress
+
+from rcl_interfaces.srv import (
+    DescribeParameters,
+    GetParameters,
+    GetParameterTypes,
+    ListParameters,
+    SetParameters,
+    SetParametersAtomically,
+)
+from rclpy.executors import ExternalShutdownException, ShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.parameter_service import ParameterService
+from rclpy.qos import qos_profile_parameters
+
+#: the thread's name as the system shows it (prctl PR_SET_NAME: at most 15 bytes)
+THREAD_NAME = b"parameters"
+PR_SET_NAME = 15
+
+
+class ParameterThread:
+    """``node``'s parameter services, served on a thread of their own (``thread``). The node
+    is created with ``start_parameter_services=False``; ``close()`` stops the thread."""
+
+    def __init__(self, node: Node) -> None:
+        self.host = Node(f"_{node.get_name()}_parameters", namespace=node.get_namespace(),
+                         context=node.context, use_global_arguments=False,
+                         start_parameter_services=False, enable_rosout=False,
+                         parameter_overrides=[Parameter("start_type_description_service",
+                                                        value=False)])
+        # rclpy's callbacks (rclpy.parameter_service), on the real node: what ros2 param sees
+        # is what rclpy's own services answer
+        service = ParameterService.__new__(ParameterService)
+        service._node_weak_ref = weakref.ref(node)
+        base = node.get_fully_qualified_name()
+        for srv_type, name, callback in (
+                (DescribeParameters, "describe_parameters",
+                 service._describe_parameters_callback),
+                (GetParameters, "get_parameters", service._get_parameters_callback),
+                (GetParameterTypes, "get_parameter_types",
+                 service._get_parameter_types_callback),
+                (ListParameters, "list_parameters", service._list_parameters_callback),
+                (SetParameters, "set_parameters", service._set_parameters_callback),
+                (SetParametersAtomically, "set_parameters_atomically",
+                 service._set_parameters_atomically_callback)):
+            self.host.create_service(srv_type, f"{base}/{name}", callback,
+                                     qos_profile=qos_profile_parameters)
+        self.executor = SingleThreadedExecutor(context=node.context)
+        self.executor.add_node(self.host)
+        self.thread = threading.Thread(target=self._spin, name=f"{node.get_name()} parameters",
+                                       daemon=True)
+        self._ready = threading.Event()
+        self.thread.start()
+        self._ready.wait(5.0)  # named and scheduled as it will be, before the node goes on
+
+    def __repr__(self) -> str:
+        return f"ParameterThread({self.host.get_fully_qualified_name()}, " \
+               f"{'alive' if self.thread.is_alive() else 'stopped'})"
+
+    def is_current(self) -> bool:
+        """True on the parameter thread."""
+        return threading.current_thread() is self.thread
+
+    def _spin(self) -> None:
+        with suppress(AttributeError, OSError):  # named for top -H and /proc/<pid>/task/*/comm
+            ctypes.CDLL(None, use_errno=True).prctl(PR_SET_NAME, THREAD_NAME, 0, 0, 0)
+        with suppress(AttributeError, OSError):  # not realtime, whatever the loop thread is
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        self._ready.set()
+        with suppress(ExternalShutdownException, ShutdownException):
+            self.executor.spin()
+
+    def close(self, timeout: float = 2.0) -> None:
+        """Stop serving: the executor, the thread (joined, at most ``timeout`` s), the host."""
+        self.executor.shutdown(timeout_sec=timeout)
+        self.thread.join(timeout)
+        self.host.destroy_node()
+

@@ -2,8 +2,9 @@
 in seconds with a switch every 0.5 s against seconds without any, interleaved in the same run,
 and the longest period between two states the controller saw (its period_us_max) in each.
 
-A switch derives the gains and checks the new law in the controller's parameter callback, on
-the thread that steps the loop: about 1 ms in-process, several live (parameter_change_ms_max).
+A switch is handed from the controller's parameter thread to its loop thread, which validates,
+builds and checks the new law one step per state in the slack after the command
+(parameter_change_ms_max: the longest one step held the loop thread).
 Run: python bench/bench_switch.py [--rounds 4] [--seconds 5]
 """
 
@@ -97,7 +98,7 @@ def measure(node, ex, rounds: int, seconds: float) -> None:
           f"{np.round(busy, 1).tolist()}: {per_switch:.2f} extra missed periods per switch")
     print(f"longest period between states the controller saw, µs: quiet phases "
           f"{np.round(gaps_q).tolist()}, switching phases {np.round(gaps_b).tolist()}; "
-          f"a parameter change held the step path at most "
+          f"one step of a parameter change held the loop thread at most "
           f"{diag['ctl']['parameter_change_ms_max']} ms")
 
 

@@ -4,10 +4,12 @@ the executor's own thread as the realtime sim does) against a controller process
 every answer (state published -> its command received, matched by the answer's label).
 
 Phases alternate in one run: quiet, then one switch every 0.5 s (six joint laws in turn), ...
-For each switch, the 50 ms from its request: the longest answer and the periods missed (an
-answer not back by the next deadline); for the quiet phases, the same over 50 ms windows every
-0.5 s. A switch that holds the loop thread for k periods shows as k missed periods in every
-switch window; the noise of the machine shows in the quiet windows as well.
+The switches come from a process of their own, as ``ros2 param set``'s do (a plant that also
+sent them would be late for its own deadlines while it handles the answer). For each switch,
+the 50 ms from its request: the longest answer and the periods missed (an answer not back by
+the next deadline); for the quiet phases, the same over 50 ms windows every 0.5 s. A switch
+that holds the loop thread for k periods shows as k missed periods in every switch window; the
+noise of the machine shows in the quiet windows as well.
 
 Run: python bench/bench_switch_latency.py [--rounds 3] [--seconds 4]
 """
@@ -15,6 +17,9 @@ Run: python bench/bench_switch_latency.py [--rounds 3] [--seconds 4]
 from __future__ import annotations
 
 import argparse
+import json
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -45,97 +50,120 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=4.0, help="length of each phase")
     ap.add_argument("--controller", default="motion_control.ros.controller_node",
                     help="the module run as the controller (python -m)")
+    ap.add_argument("--switch-at", default="", help=argparse.SUPPRESS)  # the switcher process
     args = ap.parse_args()
+    if args.switch_at:
+        return switcher([float(t) for t in args.switch_at.split(",")])
     e = env()
     procs = start_nodes([args.controller],
                         ["--params-file", str(config_dir() / "iiwa.yaml")], e)
+    # the schedule, in wall-clock time (time.time(), shared by the processes): phases start
+    # after the plant's warm-up; a mark every 0.5 s, a switch at each mark of a switching phase
+    begin = time.time() + START
+    quiet_marks, switch_marks = [], []
+    for r in range(args.rounds):
+        t0 = begin + 2 * r * args.seconds
+        quiet_marks += list(t0 + 0.25 + 0.5 * np.arange(int(args.seconds / 0.5)))
+        switch_marks += list(t0 + args.seconds + 0.25 + 0.5 * np.arange(int(args.seconds / 0.5)))
+    sw = subprocess.Popen([sys.executable, __file__, "--switch-at",
+                           ",".join(f"{t:.6f}" for t in switch_marks)], env=e,
+                          stdout=subprocess.PIPE, text=True)
     try:
         with probe(e, "bench_plant") as (node, ex):
-            quiet, busy, verdicts = measure(node, ex, args.rounds, args.seconds)
+            answers = plant(node, ex, begin + 2 * args.rounds * args.seconds + 0.3)
+        verdicts = json.loads(sw.communicate(timeout=60)[0])
     finally:
+        if sw.poll() is None:
+            sw.kill()
         terminate(procs)
+    quiet, busy = windows(answers, quiet_marks), windows(answers, [t for t, _ in verdicts])
     for name, wins in (("quiet windows", quiet), ("switch windows", busy)):
         longest = np.array([w[0] for w in wins]) * 1e3
         missed = np.array([w[1] for w in wins])
         print(f"{name} ({len(wins)}): longest answer median {np.median(longest):.2f} ms, "
               f"p90 {np.percentile(longest, 90):.2f} ms, max {longest.max():.2f} ms; missed "
               f"periods per window mean {missed.mean():.2f}, max {missed.max()}")
-    print(f"switch verdicts (request -> answer): median {np.median(verdicts) * 1e3:.1f} ms, "
-          f"max {max(verdicts) * 1e3:.1f} ms")
+    took = [b - a for a, b in verdicts]
+    print(f"switch verdicts (request -> answer, another process): median "
+          f"{np.median(took) * 1e3:.1f} ms, max {max(took) * 1e3:.1f} ms")
     extra = np.mean([w[1] for w in busy]) - np.mean([w[1] for w in quiet])
     print(f"extra missed periods per switch: {extra:.2f}")
 
 
-def measure(node, ex, rounds: int, seconds: float):
-    """(quiet windows, switch windows, verdict times): each window (longest answer s, missed
-    periods)."""
+#: s from the start to the first phase: discovery and the plant's warm-up
+START = 5.0
+
+
+def switcher(times: list[float]) -> None:
+    """The switches, from a process of their own (as ``ros2 param set`` is): a request at each
+    wall-clock time, waiting for its answer; prints [[sent, answered], ...] as JSON."""
+    import rclpy
+
+    rclpy.init()
+    node = rclpy.create_node("bench_switcher")
+    client = node.create_client(SetParameters, "/motion_controller/set_parameters")
+    client.wait_for_service(timeout_sec=30)
+    out = []
+    for k, t in enumerate(times):
+        time.sleep(max(0.0, t - time.time()))
+        sent = time.time()
+        fut = client.call_async(request(LAWS[k % len(LAWS)]))
+        rclpy.spin_until_future_complete(node, fut, timeout_sec=10)
+        out.append([sent, time.time()])
+    print(json.dumps(out))
+    node.destroy_node()
+    rclpy.shutdown()
+
+
+def plant(node, ex, until: float) -> list[tuple[float, float]]:
+    """Step the plant until the wall-clock time ``until``: [(state sent, wall clock; its
+    answer's latency, s or inf)] of every state."""
     pub = node.create_publisher(JointState, "/joint_states", 10)
-    sent: dict[int, float] = {}  # stamp ns -> time sent
-    answered: dict[int, float] = {}  # stamp ns -> latency
+    sent: dict[int, tuple[float, float]] = {}  # stamp ns -> (perf_counter, wall) sent
+    latency: dict[int, float] = {}
 
     def on_command(m: Float64MultiArray) -> None:
         label = m.layout.dim[0].label if m.layout.dim else ""
         if label.startswith("answers "):
             ns = int(label.split()[1])
-            if ns in sent and ns not in answered:
-                answered[ns] = time.perf_counter() - sent[ns]
+            if ns in sent and ns not in latency:
+                latency[ns] = time.perf_counter() - sent[ns][0]
 
     node.create_subscription(Float64MultiArray, "/effort_controller/commands", on_command, 10)
-    client = node.create_client(SetParameters, "/motion_controller/set_parameters")
     end = time.monotonic() + 60
-    while not (pub.get_subscription_count() and client.service_is_ready()) and \
-            time.monotonic() < end:
+    while not pub.get_subscription_count() and time.monotonic() < end:
         ex.spin_once(timeout_sec=0.05)
     msg = JointState(name=NAMES, position=Q0, velocity=[0.0] * 7)
     k = 0
     deadline = time.perf_counter()
+    while time.time() < until:
+        now = time.perf_counter()
+        if now >= deadline:
+            k += 1
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(k * 1_000_000,
+                                                                    1_000_000_000)
+            sent[k * 1_000_000] = (time.perf_counter(), time.time())
+            pub.publish(msg)
+            deadline += PERIOD
+            if deadline < now:  # far behind: start again from now
+                deadline = now + PERIOD
+        ex.spin_once(timeout_sec=max(0.0, deadline - time.perf_counter()))
+    end = time.monotonic() + 0.2
+    while time.monotonic() < end:  # the last answers in
+        ex.spin_once(timeout_sec=0.01)
+    return [(w, latency.get(ns, np.inf)) for ns, (_, w) in sorted(sent.items())]
 
-    def run_for(duration: float, marks: list[float], switch: bool, verdicts: list[float]):
-        """Step the plant for ``duration`` s; a mark (and with ``switch``, a request) every
-        0.5 s, appended to ``marks`` as the stamp ns it fell on."""
-        nonlocal k, deadline
-        t_end = time.perf_counter() + duration
-        next_mark = time.perf_counter() + 0.25
-        pending = None
-        law = len(marks)
-        while time.perf_counter() < t_end:
-            now = time.perf_counter()
-            if now >= deadline:
-                k += 1
-                msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(k * 1_000_000,
-                                                                        1_000_000_000)
-                sent[k * 1_000_000] = time.perf_counter()
-                pub.publish(msg)
-                deadline += PERIOD
-                if deadline < now:  # far behind: start again from now
-                    deadline = now + PERIOD
-                if now >= next_mark:
-                    marks.append(k * 1_000_000)
-                    next_mark += 0.5
-                    if switch:
-                        pending = (client.call_async(request(LAWS[law % len(LAWS)])),
-                                   time.perf_counter())
-                        law += 1
-            if pending is not None and pending[0].done():
-                verdicts.append(time.perf_counter() - pending[1])
-                pending = None
-            ex.spin_once(timeout_sec=max(0.0, deadline - time.perf_counter()))
 
-    def windows(marks: list[int]) -> list[tuple[float, int]]:
-        out = []
-        for m in marks:
-            stamps = range(m, m + int(WINDOW / PERIOD) * 1_000_000, 1_000_000)
-            lat = [answered.get(s, np.inf) for s in stamps]
-            out.append((max(lat), sum(x > PERIOD for x in lat)))
-        return out
-
-    run_for(2.0, [], False, [])  # warm-up
-    quiet_marks, busy_marks, verdicts = [], [], []
-    for _ in range(rounds):
-        run_for(seconds, quiet_marks, False, verdicts)
-        run_for(seconds, busy_marks, True, verdicts)
-    run_for(0.2, [], False, [])  # the last answers in
-    return windows(quiet_marks), windows(busy_marks), verdicts
+def windows(answers: list[tuple[float, float]], marks: list[float]) -> list[tuple[float, int]]:
+    """For each wall-clock mark, over the states sent in the WINDOW s from it: (the longest
+    answer s, the periods missed)."""
+    walls = np.array([w for w, _ in answers])
+    lat = np.array([x for _, x in answers])
+    out = []
+    for m in marks:
+        sel = lat[(walls >= m) & (walls < m + WINDOW)]
+        out.append((float(sel.max()) if sel.size else np.inf, int((sel > PERIOD).sum())))
+    return out
 
 
 if __name__ == "__main__":

@@ -111,7 +111,7 @@ def test_a_switch_is_built_on_the_loop_thread_one_step_per_period_after_a_comman
     def recorded(changes):
         inner = accept_steps(changes)
         while True:
-            steps.append((threading.current_thread(), len(rig.commands)))
+            steps.append((threading.current_thread(), core.stats["commands"]))
             try:
                 next(inner)
             except StopIteration as done:
@@ -134,7 +134,7 @@ def test_a_switch_is_built_on_the_loop_thread_one_step_per_period_after_a_comman
     # loops, the check of the one loop, the end
     assert len(steps) == 6
     assert {t for t, _ in steps} == {threading.current_thread()}  # the loop's thread
-    answered = [n for _, n in steps]
+    answered = [n for _, n in steps]  # the commands the controller had sent at each step
     assert all(b > a for a, b in zip(answered, answered[1:], strict=False)), answered
     rig.state()
     assert node.core.stats["commands"] == len(rig.commands)
@@ -212,3 +212,29 @@ def test_a_build_never_computes_on_the_models_data():
         assert built.law.data is not model.data
     np.testing.assert_array_equal(model.data.M, M)
     np.testing.assert_array_equal(model.data.oMf[-1].homogeneous, oMf)
+
+
+def test_a_handed_change_the_loop_never_took_is_refused_and_never_applied_later():
+    """The parameter thread's wait is bounded: a change whose steps the loop did not finish in
+    time is refused (None), and a step run after that applies nothing."""
+    from motion_control.ros.parameter_thread import HandedChange
+
+    core = ControllerCore(RobotModel.from_builtin("iiwa"), {})
+    core.on_state(JOINTS, Q0, [0.0] * 7, 0.001)
+    applied = []
+    handed = HandedChange(core.accept_steps({"controller": "pd_plus"}))
+    assert not handed.step(applied.append)  # one step, then the loop stalls
+    assert handed.wait(0.05) is None
+    while not handed.step(applied.append):
+        pass
+    assert applied == [] and core.law.name == "inverse_dynamics"
+    # a refused change: its reason, as the verdict
+    handed = HandedChange(core.accept_steps({"controller": "pd_plus", "kv": [-1.0] * 7}))
+    while not handed.step(applied.append):
+        pass
+    assert "kv" in handed.wait(1.0) and applied == []
+    # and one the loop finishes: the change, applied once
+    handed = HandedChange(core.accept_steps({"controller": "pd_plus"}))
+    while not handed.step(applied.append):
+        pass
+    assert handed.wait(1.0) is applied[0] and applied[0].built.law.name == "pd_plus"

@@ -5,10 +5,8 @@ it returns is published."""
 from __future__ import annotations
 
 import math
-import threading
 import time
 from collections import deque
-from collections.abc import Callable, Generator
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -29,7 +27,6 @@ from motion_control.core.controller import (
     SAFE_LABEL,
     WATCHDOG_PERIOD,
     ControllerCore,
-    ParameterChange,
 )
 from motion_control.core.errors import MotionControlError
 from motion_control.core.model import RobotModel
@@ -45,7 +42,7 @@ from motion_control.ros.messages import (
     task_points,
     trajectory_points,
 )
-from motion_control.ros.parameter_thread import ParameterThread
+from motion_control.ros.parameter_thread import HandedChange, ParameterThread
 from motion_control.ros.parameters import declare
 from motion_control.ros.run import DeferredWork, apply_scheduling
 
@@ -88,55 +85,6 @@ def load_model(values: dict) -> RobotModel:
         joints = list(BUILTIN_ROBOTS[values["robot"]].joints)
     return RobotModel.load(values["robot_description"], values["urdf_path"],
                            values["robot"] if from_robot else "", joints)
-
-
-class HandedChange:
-    """A set of parameter changes the parameter thread handed to the loop thread: the steps of
-    its validation (ControllerCore.accept_steps), then its verdict, which the parameter thread
-    waits for (``wait``); the loop thread runs the steps (``step``)."""
-
-    def __init__(self, steps: Generator[None, None, ParameterChange]) -> None:
-        self.steps = steps
-        self.result: ParameterChange | str | None = None  # the change applied, or the reason
-        self._done = threading.Event()
-        self._lock = threading.Lock()  # a step against a cancel: one or the other
-        self._cancelled = False
-
-    def __repr__(self) -> str:
-        state = ("cancelled" if self._cancelled else "pending" if self.result is None else
-                 "applied" if isinstance(self.result, ParameterChange) else "refused")
-        return f"HandedChange({state})"
-
-    def step(self, apply: Callable[[ParameterChange], None]) -> bool:
-        """Run one step (on the loop thread); at the last, ``apply`` the change. True when it
-        is over: applied, refused or cancelled."""
-        with self._lock:
-            if self._cancelled:
-                return True
-            try:
-                next(self.steps)
-                return False
-            except StopIteration as done:
-                apply(done.value)
-                self.result = done.value
-            except MotionControlError as exc:
-                self.result = str(exc)
-            self._done.set()
-            return True
-
-    def wait(self, timeout: float) -> ParameterChange | str | None:
-        """The verdict (the change applied, or the reason it was refused); None when the loop
-        did not finish within ``timeout`` s, and then it never will (cancelled)."""
-        if not self._done.wait(timeout):
-            self.cancel()
-        return self.result
-
-    def cancel(self) -> None:
-        """Never apply it, unless it already was."""
-        with self._lock:
-            if self.result is None:
-                self._cancelled = True
-        self._done.set()
 
 
 class ControllerNode(Node):

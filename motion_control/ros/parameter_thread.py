@@ -4,7 +4,8 @@ a parameter change's verdict.
 rclpy answers ``<node>/set_parameters`` with the verdict of the node's on-set-parameters
 callback, synchronously, on the thread that serves the service. A law switch's verdict is a
 build and a stability check, ~1 ms in-process and several live: served on the loop's thread it
-held the loop that long (4.4–7.0 ms measured, bench/bench_switch_latency.py). Here the services
+held the loop that long (the longest answer after a switch 4.1–5.1 ms in the median,
+bench/bench_switch_latency.py). Here the services
 that ``ros2 param`` calls (``<node>/set_parameters`` ... ``/list_parameters``) are served from
 a hidden helper node (``_<node>_parameters``, in the node's namespace, which ``ros2 node list
 --all`` shows) spun by an executor of its own on a thread of its own. Its callbacks are rclpy's
@@ -17,15 +18,19 @@ building the law delayed the loop thread's every wake-up (measured with a 0.5 ms
 a thread running the build: 0.42 ms late in the median, 1.6 ms at p99, 4.4 ms at worst, with
 a switch interval of 0.1 ms; 27 ms in the median with Python's default 5 ms), and the
 misses around a switch did not go down (bench_switch_latency.py, 3 runs each way). What this
-thread does itself is rclpy's work around the verdict (~1–2 ms of CPU per request, measured).
+thread does itself is rclpy's work around the verdict (~1–2 ms of CPU per request, measured),
+and that still delays the loop thread: the longest answer after a switch is 2.7–3.2 ms in the
+median (1.2–1.6 ms in quiet windows of the same runs).
 """
 
 from __future__ import annotations
 
 import ctypes
 import os
+import sys
 import threading
 import weakref
+from collections.abc import Callable, Generator
 from contextlib import suppress
 
 from rcl_interfaces.srv import (
@@ -42,6 +47,14 @@ from rclpy.parameter import Parameter
 from rclpy.parameter_service import ParameterService
 from rclpy.qos import qos_profile_parameters
 
+from motion_control.core.controller import ParameterChange
+from motion_control.core.errors import MotionControlError
+
+#: s: the longest the parameter thread's Python (rclpy's work around a verdict, ~1–2 ms of CPU
+#: per request) keeps the interpreter from the loop thread once a state has come for it
+#: (sys.setswitchinterval, for the process; Python's default is 5 ms, five periods at 1 kHz).
+#: Only threads that both run Python pay for it; the loop thread runs alone between requests.
+SWITCH_INTERVAL = 1e-4
 #: the thread's name as the system shows it (prctl PR_SET_NAME: at most 15 bytes)
 THREAD_NAME = b"parameters"
 PR_SET_NAME = 15
@@ -79,6 +92,7 @@ class ParameterThread:
         self.thread = threading.Thread(target=self._spin, name=f"{node.get_name()} parameters",
                                        daemon=True)
         self._ready = threading.Event()
+        sys.setswitchinterval(SWITCH_INTERVAL)
         self.thread.start()
         self._ready.wait(5.0)  # named and scheduled as it will be, before the node goes on
 
@@ -105,3 +119,51 @@ class ParameterThread:
         self.thread.join(timeout)
         self.host.destroy_node()
 
+
+class HandedChange:
+    """A set of parameter changes the parameter thread handed to the loop thread: the steps of
+    its validation (ControllerCore.accept_steps), then its verdict, which the parameter thread
+    waits for (``wait``); the loop thread runs the steps (``step``)."""
+
+    def __init__(self, steps: Generator[None, None, ParameterChange]) -> None:
+        self.steps = steps
+        self.result: ParameterChange | str | None = None  # the change applied, or the reason
+        self._done = threading.Event()
+        self._lock = threading.Lock()  # a step against a cancel: one or the other
+        self._cancelled = False
+
+    def __repr__(self) -> str:
+        state = ("cancelled" if self._cancelled else "pending" if self.result is None else
+                 "applied" if isinstance(self.result, ParameterChange) else "refused")
+        return f"HandedChange({state})"
+
+    def step(self, apply: Callable[[ParameterChange], None]) -> bool:
+        """Run one step (on the loop thread); at the last, ``apply`` the change. True when it
+        is over: applied, refused or cancelled."""
+        with self._lock:
+            if self._cancelled:
+                return True
+            try:
+                next(self.steps)
+                return False
+            except StopIteration as done:
+                apply(done.value)
+                self.result = done.value
+            except MotionControlError as exc:
+                self.result = str(exc)
+            self._done.set()
+            return True
+
+    def wait(self, timeout: float) -> ParameterChange | str | None:
+        """The verdict (the change applied, or the reason it was refused); None when the loop
+        did not finish within ``timeout`` s, and then it never will (cancelled)."""
+        if not self._done.wait(timeout):
+            self.cancel()
+        return self.result
+
+    def cancel(self) -> None:
+        """Never apply it, unless it already was."""
+        with self._lock:
+            if self.result is None:
+                self._cancelled = True
+        self._done.set()

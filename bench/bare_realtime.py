@@ -8,6 +8,8 @@ ctrl: a subscription callback computing computed torque with pin.rnea and publis
 Float64MultiArray. both: the two in one process and one executor (as sim_and_controller).
 
   python bench/bare_realtime.py ctrl & python bench/bare_realtime.py sim --seconds 10
+With ``sim --lockstep`` the sim steps on each answer instead (the bare lockstep loop) and
+prints its steps/s.
 sim prints one line: steps, missed periods (answer not back by the next step, plus periods
 stepped more than one period late), median and p99 state->command latency (µs), and its
 process's CPU time per step (µs); ctrl prints its CPU time per state answered when stopped.
@@ -25,7 +27,7 @@ import pinocchio as pin
 import pybullet as p
 import rclpy
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from motion_control.core.robots import BUILTIN_ROBOTS, builtin_urdf_path
 from motion_control.ros.run import close, make_executor
@@ -59,12 +61,17 @@ class Sim:
         self.answered, self.t_sent = True, 0.0
         self.steps = self.missed = self.late = 0
         self.latency: list[float] = []
+        self.lockstep = False
 
     def on_command(self, msg) -> None:
+        if self.lockstep and msg.layout.dim[0].label != str(self.steps * 1_000_000):
+            return  # answers a state already stepped past (a re-offer's second answer)
         self.tau = msg.data.tolist()
         if not self.answered:
             self.answered = True
             self.latency.append((time.perf_counter() - self.t_sent) * 1e6)
+            if self.lockstep:  # the next step on the answer, as sim_bridge's lockstep mode
+                self.tick()
 
     def tick(self) -> None:
         c = self.client
@@ -92,6 +99,8 @@ class Ctrl:
         self.q_d = np.array(Q0)
         self.pub = node.create_publisher(Float64MultiArray, "/bare/commands", 10)
         self.msg = Float64MultiArray()
+        self.answers = MultiArrayDimension()  # label: the state's stamp (ns), as ours
+        self.msg.layout.dim = [self.answers]
         self.states, self.cpu0 = 0, 0.0
         node.create_subscription(JointState, "/bare/joint_states", self.on_state, 10)
 
@@ -99,6 +108,8 @@ class Ctrl:
         if self.states == 0:
             self.cpu0 = time.process_time()
         self.states += 1
+        stamp = msg.header.stamp
+        self.answers.label = str(stamp.sec * 1_000_000_000 + stamp.nanosec)
         q, v = np.asarray(msg.position), np.asarray(msg.velocity)
         a = 400.0 * (self.q_d - q) - 40.0 * v
         self.msg.data = pin.rnea(self.model, self.data, q, v, a).tolist()
@@ -120,11 +131,28 @@ def spin_to_deadlines(ex, sim: Sim, seconds: float) -> None:
         deadline += PERIOD
 
 
+def lockstep_rate(ex, sim: Sim, warmup: float, seconds: float) -> float:
+    """Steps/s when each step waits for the answer to the previous state (a lost one is
+    offered again after 0.1 s)."""
+    sim.lockstep = True
+    sim.tick()
+    for duration in (warmup, seconds):
+        n0, t0 = sim.steps, time.monotonic()
+        while time.monotonic() - t0 < duration:
+            ex.spin_once(timeout_sec=0.1)
+            if not sim.answered and time.perf_counter() - sim.t_sent > 0.1:  # lost: again
+                sim.t_sent = time.perf_counter()
+                sim.pub.publish(sim.msg)
+    return (sim.steps - n0) / (time.monotonic() - t0)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("role", choices=["sim", "ctrl", "both"])
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--warmup", type=float, default=2.0)
+    ap.add_argument("--lockstep", action="store_true",
+                    help="sim: step on each answer, not at deadlines; print steps/s")
     args = ap.parse_args()
     rclpy.init(signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     stop: list[int] = []
@@ -149,6 +177,9 @@ def main() -> int:
         end = time.monotonic() + 30
         while sim.pub.get_subscription_count() == 0 and time.monotonic() < end:
             ex.spin_once(timeout_sec=0.05)
+        if args.lockstep:
+            print(f"{lockstep_rate(ex, sim, args.warmup, args.seconds):.1f}")
+            return 0
         spin_to_deadlines(ex, sim, args.warmup)
         sim.steps = sim.missed = sim.late = 0
         sim.latency.clear()

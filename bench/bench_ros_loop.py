@@ -1,6 +1,7 @@
 """The lockstep loop over DDS (sim and controller in two processes, iiwa, inverse_dynamics)
-as a ratio to the loop without ROS and to a bare two-process ping-pong, all in this run;
-and the controller's compute time per state from /diagnostics.
+as a ratio to the loop without ROS, to a bare two-process ping-pong and to the bare lockstep
+loop (bare_realtime.py's sim and controller, stepping on each answer), all in this run; and the
+controller's compute time per state from /diagnostics.
 
 Run: python bench/bench_ros_loop.py [--seconds 5] [--executor events|single]
 """
@@ -100,6 +101,24 @@ def pingpong(seconds: float, executor: str) -> tuple[float, float]:
         pong.wait(10)
 
 
+def bare_lockstep(seconds: float) -> float:
+    """Steps/s of the bare loop (bench/bare_realtime.py: pybullet iiwa, a pin.rnea computed
+    torque, the same message types, nothing of this package) stepping on each answer."""
+    e = env()
+    ctrl = subprocess.Popen([sys.executable, str(HERE / "bare_realtime.py"), "ctrl", "--seconds",
+                             str(seconds + 60)], env=e, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    try:
+        out = subprocess.run([sys.executable, str(HERE / "bare_realtime.py"), "sim",
+                              "--lockstep", "--seconds", str(seconds)], env=e,
+                             capture_output=True, text=True, timeout=seconds + 60,
+                             check=True).stdout.split()
+        return float(out[-1])
+    finally:
+        ctrl.terminate()
+        ctrl.wait(10)
+
+
 def lockstep(seconds: float, executor: str, extra: list[str],
              record_to: str | None = None) -> dict[str, float]:
     """Run sim + controller (and a recorder); read the loop rate and compute time from
@@ -156,14 +175,18 @@ def main() -> None:
     args = ap.parse_args()
     base = no_ros_rate(args.seconds)
     pp_rate, pp_rtt = pingpong(args.seconds, args.executor)
+    bare = bare_lockstep(args.seconds)
     ls = lockstep(args.seconds, args.executor, args.node_args)
     print(f"executor {args.executor}, {args.seconds:.0f} s each")
     print(f"  no-ROS loop (pybullet + inverse_dynamics): {base:8.0f} it/s")
     print(f"  bare ping-pong, two processes:              {pp_rate:8.0f} it/s "
           f"(median round trip {pp_rtt:.0f} µs)")
+    print(f"  bare lockstep (pybullet + pin.rnea):        {bare:8.0f} it/s "
+          f"= {bare / pp_rate:.2f} of ping-pong")
     print(f"  lockstep sim + controller, two processes:   {ls['rate']:8.0f} it/s "
-          f"= {ls['rate'] / base:.2f} of no-ROS, {ls['rate'] / pp_rate:.2f} of ping-pong; "
-          f"real-time factor {ls['rate'] * 0.001:.2f}")
+          f"= {ls['rate'] / base:.2f} of no-ROS, {ls['rate'] / pp_rate:.2f} of ping-pong, "
+          f"{ls['rate'] / bare:.2f} of the bare lockstep; real-time factor "
+          f"{ls['rate'] * 0.001:.2f}")
     print(f"  controller compute per state (diagnostics): median {ls['compute_median']:.1f} µs,"
           f" p99 {ls['compute_p99']:.1f} µs up to the publish call; the publish call itself "
           f"median {ls['publish_median']:.1f} µs")

@@ -5,7 +5,8 @@ sim: pybullet iiwa (the same URDF, torque control, gravity), stepped at absolute
 on the executor's own thread (spin_once up to the next deadline), publishing a JointState after
 each step and counting, at each step, whether the answer to the previous state had come.
 ctrl: a subscription callback computing computed torque with pin.rnea and publishing a
-Float64MultiArray labelled with the state's stamp (ns), as ours is. both: the two in one process and one executor (as sim_and_controller).
+Float64MultiArray labelled with the state's stamp (ns), as ours is. both: the two in one
+process and one executor (as sim_and_controller).
 
   python bench/bare_realtime.py ctrl & python bench/bare_realtime.py sim --seconds 10
 With ``sim --lockstep`` the sim steps on each answer instead (the bare lockstep loop) and

@@ -238,3 +238,19 @@ def test_a_handed_change_the_loop_never_took_is_refused_and_never_applied_later(
     while not handed.step(applied.append):
         pass
     assert handed.wait(1.0) is applied[0] and applied[0].built.law.name == "pd_plus"
+
+
+def test_a_step_that_fails_unexpectedly_refuses_the_change_and_the_hand_off_goes_on():
+    from motion_control.ros.parameter_thread import HandedChange
+
+    def broken():
+        yield
+        raise ZeroDivisionError("division by zero")
+
+    applied = []
+    handed = HandedChange(broken())
+    assert not handed.step(applied.append)
+    assert handed.step(applied.append)  # over: refused
+    reason = handed.wait(1.0)
+    assert "ZeroDivisionError" in reason and "nothing applied" in reason and applied == []
+    assert handed.step(applied.append) and applied == []  # and done for good

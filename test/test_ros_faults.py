@@ -182,7 +182,10 @@ def test_killed_controller_means_zero_torque_and_a_new_one_takes_over_without_a_
         np.testing.assert_allclose(data, tau, atol=1e-6, err_msg=new.output()[-3000:])
         checked += 1
     assert checked > 100
-    last = {stamp(s): s for s in system.states}[stamp(recent[-1])]  # the state it answered
+    # the state it answered last, among those the probe has taken: a reference can come in
+    # before the state it answers (two writers, two topics; seen once in three suites)
+    by_stamp = {stamp(s): s for s in system.states}
+    last = next(by_stamp[stamp(r)] for r in reversed(recent) if stamp(r) in by_stamp)
     assert np.abs(np.array(last.position[:7]) - hold).max() < 0.1  # stopped near there
     t = system.sim_time()
     system.wait_sim_time(t + 0.5, timeout=10)

@@ -166,11 +166,15 @@ class ControllerNode(Node):
         done at once."""
         changes = {p.name: p.value for p in params}
         if self._params is None or not self._params.is_current():
+            t0 = time.perf_counter()
             try:
                 change = self.core.accept_parameters(changes)
             except MotionControlError as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
             self.core.apply_parameters(change)
+            timing = self.core.timing  # all of it held this thread
+            timing.parameter_ms_max = max(timing.parameter_ms_max,
+                                          (time.perf_counter() - t0) * 1e3)
         else:
             handed = HandedChange(self.core.accept_steps(changes))
             self._handed.append(handed)

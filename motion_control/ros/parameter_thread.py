@@ -141,7 +141,7 @@ class HandedChange:
         """Run one step (on the loop thread); at the last, ``apply`` the change. True when it
         is over: applied, refused or cancelled."""
         with self._lock:
-            if self._cancelled:
+            if self._cancelled or self.result is not None:
                 return True
             try:
                 next(self.steps)
@@ -151,6 +151,8 @@ class HandedChange:
                 self.result = done.value
             except MotionControlError as exc:
                 self.result = str(exc)
+            except Exception as exc:  # noqa: BLE001 - a bug refuses the change, never wedges
+                self.result = f"the change failed: {type(exc).__name__}: {exc}; nothing applied"
             self._done.set()
             return True
 

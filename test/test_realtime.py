@@ -308,7 +308,7 @@ def test_deferred_work_waits_for_slack_does_each_job_once_and_never_starves():
     assert not w.run_one(1.0)  # nothing pending
     w.due(monitor)  # now known to be short: it fits where an unknown job did not
     assert w.run_one(1.01 * (1e-4 + IDLE_MARGIN)) and done[-1] == "monitor"
-    monitor_takes[0] = 5e-3  # one run preempted for 5 ms: the median of its runs holds
+    monitor_takes[0] = 5e-3  # one run preempted for 5 ms: the shortest of its runs holds
     w.due(monitor)
     assert w.run_one(1.0) and w.cost(monitor) == pytest.approx(1e-4)
     w.due(monitor)
@@ -319,6 +319,27 @@ def test_deferred_work_waits_for_slack_does_each_job_once_and_never_starves():
     assert not w.run_one(0.0)
     clock.t += 0.2 * STARVED  # no period had room for it: done anyway
     assert w.run_one(0.0) and done[-1] == "diagnostics" and w.starved == 1
+
+
+def test_a_burst_of_preempted_runs_does_not_keep_a_job_out_of_the_slack():
+    """Most of a job's last runs preempted (a loaded moment): once the burst is over it fits
+    in the slack its unpreempted runs fit in, as soon as one such run is among its last."""
+    from motion_control.ros.run import COST_RUNS, IDLE_MARGIN, DeferredWork
+
+    clock, takes = _Clock(), [1e-4]
+
+    def monitor():
+        clock.t += takes[0]
+
+    w = DeferredWork(lambda: 0.0, clock)
+    w.attached = True
+    for t in [1e-4] + [2e-3] * (COST_RUNS - 2):  # one fast run, then a burst of slow ones
+        takes[0] = t
+        w.due(monitor)
+        assert w.run_one(1.0)
+    takes[0] = 1e-4
+    w.due(monitor)
+    assert w.run_one(1.01 * (1e-4 + IDLE_MARGIN))  # 0.2 ms of slack: it fits again
 
 
 def test_in_one_process_monitoring_and_clock_wait_until_the_sim_has_taken_the_command():

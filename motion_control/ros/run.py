@@ -5,7 +5,6 @@ from __future__ import annotations
 import gc
 import os
 import signal
-import statistics
 import sys
 import time
 from collections import deque
@@ -18,7 +17,7 @@ from rclpy.signals import SignalHandlerOptions
 
 SPIN_TIMEOUT = 0.1  # s. EventsExecutor here needs a timeout to hear other processes.
 #: s: a deferred job starts only when the slack before the next step covers its usual duration
-#: (the median of its last COST_RUNS runs; INITIAL_COST before the first) plus this margin
+#: (the shortest of its last COST_RUNS runs; INITIAL_COST before the first) plus this margin
 IDLE_MARGIN = 0.1e-3
 INITIAL_COST = 0.3e-3
 COST_RUNS = 8
@@ -120,11 +119,13 @@ class DeferredWork:
             self._jobs[job] = self.clock()
 
     def cost(self, job: Callable[[], None]) -> float:
-        """The usual duration of ``job`` (s): the median of its last COST_RUNS runs, so a run
-        the scheduler preempted does not make it wait for a slack no period has;
-        INITIAL_COST before the first."""
+        """What ``job`` takes when nothing preempts it (s): the shortest of its last COST_RUNS
+        runs (INITIAL_COST before the first). A preempted run only takes longer, and a job
+        whose estimate no period's slack covers runs only when STARVED, at any moment, where
+        it is slow again: with the median, a burst of preempted runs kept the monitor job
+        there (9 samples in 1.5 s instead of ~150, seen once in a full suite)."""
         runs = self._runs.get(job)
-        return statistics.median(runs) if runs else INITIAL_COST
+        return min(runs) if runs else INITIAL_COST
 
     def run_one(self, slack: float) -> bool:
         """Do the oldest pending job if ``slack`` s before the next step cover its cost plus

@@ -256,12 +256,7 @@ class ControllerCore:
 
     def accept_parameters(self, changes: Mapping[str, Any]) -> ParameterChange:
         """``accept_steps`` run to the end: the accepted change, or the MotionControlError."""
-        steps = self.accept_steps(changes)
-        while True:
-            try:
-                next(steps)
-            except StopIteration as done:
-                return done.value
+        return settings.run_steps(self.accept_steps(changes))
 
     def accept_steps(self, changes: Mapping[str, Any]
                      ) -> Generator[None, None, ParameterChange]:

@@ -124,7 +124,12 @@ def build(model: RobotModel, values: Mapping[str, Any], q: np.ndarray | None = N
           period: float | None = None) -> Built:
     """Validate ``values`` (DEFAULTS overridden) as a whole and build the law they describe:
     ``build_steps`` run to the end (see there)."""
-    steps = build_steps(model, values, q, period)
+    return run_steps(build_steps(model, values, q, period))
+
+
+def run_steps(steps: Generator[None, None, Any]) -> Any:
+    """Every step of a stepped computation at once (build_steps,
+    ControllerCore.accept_steps): what it returns."""
     while True:
         try:
             next(steps)

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import tempfile
 import time
-from collections import deque
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -24,7 +23,7 @@ import numpy as np
 
 from motion_control.core import parameters
 from motion_control.core.controller import ANSWER_LABEL, SAFE_LABEL
-from motion_control.core.metrics import window_figures
+from motion_control.core.metrics import Window, window_figures
 from motion_control.core.robots import BUILTIN_ROBOTS, builtin_urdf_path, resolve_urdf_path
 from motion_control.core.throttle import Throttle
 from sim_bridge.parameters import SIM
@@ -124,7 +123,7 @@ class SimCore:
         self._t_state_wall = 0.0
         self._answered = True
         self._shown_twice = False  # lockstep: the first answer re-offers state 0 (``start``)
-        self.latency_us: deque[float] = deque(maxlen=20000)
+        self.latency_us = Window(20000)
 
     def __repr__(self) -> str:
         return f"SimCore({self.mode}, t = {self.world.time:.3f} s, {self.world.steps} steps)"

@@ -657,6 +657,21 @@ def test_loop_timing_reports_the_longest_publish_call():
     assert figures["period_us_median"] == "1000.0"
 
 
+def test_a_window_holds_the_last_samples_and_its_figures_are_theirs():
+    """A Window of 4 after 6 samples holds the last 4: its figures are those of exactly these
+    (np.percentile's), without the two it replaced."""
+    from motion_control.core.metrics import Window, window_figures
+
+    w = Window(4)
+    assert len(w) == 0 and all(np.isnan(window_figures(w, (50.0,))))
+    for x in (100.0, 200.0, 1.0, 2.0, 3.0, 4.0):
+        w.append(x)
+    assert len(w) == 4 and sorted(w.values()) == [1.0, 2.0, 3.0, 4.0]
+    assert window_figures(w, (50.0, 99.0)) == pytest.approx(
+        [*np.percentile([1, 2, 3, 4], [50, 99]), 4.0], abs=1e-12)
+    assert repr(w) == "Window(4 of 4 samples)"
+
+
 @pytest.mark.parametrize("n", [1, 2, 3, 100, 5001])
 def test_window_figures_are_numpys_percentiles_and_the_max(n):
     """/diagnostics' percentiles by a partial sort equal np.percentile's (linear

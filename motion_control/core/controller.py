@@ -39,7 +39,7 @@ from motion_control.core.follow import (
 )
 from motion_control.core.loop import ControlLoop, check_state
 from motion_control.core.method1 import Method1
-from motion_control.core.metrics import window_figures
+from motion_control.core.metrics import Window, window_figures
 from motion_control.core.model import RobotModel
 from motion_control.core.task_trajectory import (
     TaskPoint,
@@ -60,7 +60,9 @@ METHOD1_POSTURE_RATE = 1.0  # 1/s: Method 1's null-space pull towards the postur
 TARGET_SPEED_FRACTION = 0.5  # of the URDF velocity limit: a Method 1 target's peak joint speed
 TARGET_MIN_TIME = 1.0  # s: the shortest move to a target (Method 1)
 MAX_DT = 0.1  # s; a longer gap between states does not feed the integrator
-TIMING_SAMPLES = 5000
+#: /diagnostics' timing windows: the last second at 1 kHz, the commands since the message before
+#: (5,000 samples held the loop thread ~0.15 ms per series)
+TIMING_SAMPLES = 1000
 OK, WARN, ERROR = 0, 1, 2  # diagnostic levels, as diagnostic_msgs/DiagnosticStatus's
 #: the lockstep protocol's command labels (layout.dim[0].label), shared by the controller node
 #: and the sim: the watchdog's safe command, which a realtime sim or a driver applies like any
@@ -77,9 +79,9 @@ class LoopTiming:
     publish call), the publish call itself, and the period between states."""
 
     def __init__(self) -> None:
-        self.compute_us: deque[float] = deque(maxlen=TIMING_SAMPLES)
-        self.publish_us: deque[float] = deque(maxlen=TIMING_SAMPLES)
-        self.period_us: deque[float] = deque(maxlen=TIMING_SAMPLES)
+        self.compute_us = Window(TIMING_SAMPLES)
+        self.publish_us = Window(TIMING_SAMPLES)
+        self.period_us = Window(TIMING_SAMPLES)
         #: the longest a parameter change (a law switch builds and checks the new law) held
         #: the thread that steps the loop, ms
         self.parameter_ms_max = 0.0

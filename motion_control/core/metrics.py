@@ -18,20 +18,53 @@ import numpy as np
 NAN = float("nan")
 
 
-def window_figures(values: Collection[float], percents: Sequence[float]) -> list[float]:
+class Window:
+    """The last ``size`` samples of a series, kept in one preallocated array: ``append`` writes
+    in place (no allocation per sample), ``values()`` is a view of the samples held, in no
+    particular order (what percentiles and a maximum need).
+
+    /diagnostics reads its windows on the thread that steps the loop: converting a 5,000-sample
+    deque to an array took ~90 µs per series (three series and the rest: a /diagnostics publish
+    held the controller's loop thread 0.65-1.1 ms, and the answer after it came late);
+    partitioning the array itself takes ~20 µs."""
+
+    def __init__(self, size: int) -> None:
+        self._a = np.empty(int(size))
+        self._count = 0  # samples appended since the start (the next one goes at count % size)
+
+    def append(self, x: float) -> None:
+        """Add one sample, replacing the oldest once ``size`` are held."""
+        self._a[self._count % len(self._a)] = x
+        self._count += 1
+
+    def __len__(self) -> int:
+        return min(self._count, len(self._a))
+
+    def values(self) -> np.ndarray:
+        """The samples held (len(self),), unordered; a view: copy before keeping it."""
+        return self._a[:len(self)]
+
+    def __repr__(self) -> str:
+        return f"Window({len(self)} of {len(self._a)} samples)"
+
+
+def window_figures(values: Collection[float] | Window | np.ndarray, percents: Sequence[float]
+                   ) -> list[float]:
     """The ``percents`` percentiles (linear interpolation, as np.percentile) and then the
     maximum of ``values``, or NaN for each when it is empty.
 
     p-th percentile = x_(i) + f (x_(i+1) − x_(i)), i + f = p/100 (n − 1), x sorted: found by one
-    partial sort (np.partition) instead of a sort. /diagnostics computes these on the thread
-    that steps the loop, once a second, over windows of 5,000-20,000 samples (measured for
-    5,000: ~0.1 ms, against 1.1 ms for a list and an np.percentile call per figure, whose first
-    call in a process also costs ~9 ms).
+    partial sort (np.partition) instead of a sort (np.percentile's first call in a process
+    also costs ~9 ms). A Window or an array is partitioned as it is (~20 µs for 5,000
+    samples); any other collection is first copied into an array (~90 µs for a 5,000-sample
+    deque).
     """
+    if isinstance(values, Window):
+        values = values.values()
     n = len(values)
     if not n:
         return [NAN] * (len(percents) + 1)
-    a = np.fromiter(values, float, n)
+    a = values if isinstance(values, np.ndarray) else np.fromiter(values, float, n)
     pos = [p / 100.0 * (n - 1) for p in percents]
     ranks = sorted({int(x) for x in pos} | {min(int(x) + 1, n - 1) for x in pos} | {n - 1})
     part = np.partition(a, ranks)

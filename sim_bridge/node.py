@@ -9,13 +9,14 @@ from __future__ import annotations
 import math
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
+from motion_control.ros.messages import DiagnosticsMessage
 from motion_control.ros.parameters import declare
 from motion_control.ros.run import DeferredWork, apply_scheduling
 from sim_bridge.core import STARTUP_REOFFER, SimCore, load_world
@@ -57,6 +58,8 @@ class SimNode(Node):
             self.create_timer(min(0.01, STARTUP_REOFFER / 5), self.core.check_lockstep,
                               clock=steady)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._diag = DiagnosticsMessage(f"{self.get_fully_qualified_name()}: simulator",
+                                        "pybullet")
         self.create_timer(1.0, lambda: self.deferred.due(self._publish_diagnostics),
                           clock=steady)
         self.get_logger().info(f"{what}: {w.n} joints {w.joint_names}, {self.mode}, "
@@ -121,15 +124,14 @@ class SimNode(Node):
         self.core.on_command(msg.layout.dim[0].label if msg.layout.dim else "", msg.data)
 
     def diagnostics(self) -> DiagnosticStatus:
-        """The simulator's health as one DiagnosticStatus."""
-        return DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: simulator",
-                                hardware_id="pybullet", level=DiagnosticStatus.OK,
-                                message=self.mode,
-                                values=[KeyValue(key=k, value=v)
-                                        for k, v in self.core.diagnostics().items()])
+        """The simulator's health as one DiagnosticStatus (refilled by the next call)."""
+        return self._diag.fill(DiagnosticStatus.OK, self.mode, self.core.diagnostics())
 
     def _publish_diagnostics(self) -> None:
-        self._diag_pub.publish(DiagnosticArray(status=[self.diagnostics()]))
+        """/diagnostics, when someone reads it (as the controller's)."""
+        if self._diag_pub.get_subscription_count():
+            self.diagnostics()
+            self._diag_pub.publish(self._diag.msg)
 
     def destroy_node(self) -> None:
         self.world.close()

@@ -342,6 +342,116 @@ def test_a_burst_of_preempted_runs_does_not_keep_a_job_out_of_the_slack():
     assert w.run_one(1.01 * (1e-4 + IDLE_MARGIN))  # 0.2 ms of slack: it fits again
 
 
+def test_a_monitor_topic_no_one_reads_is_not_written():
+    """With a reader on ~/error only, ~/error carries every tenth command while ~/reference
+    and ~/controller_state are never written (their publish is never called); once a reader
+    joins ~/reference, it gets the samples from then on."""
+    from motion_control.ros.controller_node import ControllerNode
+
+    ctx = _context("--params-file", str(IIWA))
+    node = ControllerNode(context=ctx)
+    probe = rclpy.create_node("probe", context=ctx)
+    writes = {"reference": 0, "controller_state": 0}
+    for name, pub in (("reference", node._ref_pub), ("controller_state",
+                                                     node.follow._state_pub)):
+        def counted(msg, pub=pub, name=name, publish=pub.publish):
+            writes[name] += 1
+            publish(msg)
+        pub.publish = counted
+    errs, refs = [], []
+    probe.create_subscription(JointState, "/motion_controller/error",
+                              lambda m: errs.append(m.header.stamp.nanosec), 100)
+    pub = probe.create_publisher(JointState, "/joint_states", 1000)
+    ex = make_executor("events", ctx)
+    ex.add_node(node)
+    ex.add_node(probe)
+
+    def wait(until, timeout=10.0):
+        end = time.monotonic() + timeout
+        while not until() and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+
+    def states(ks):
+        for k in ks:
+            msg = JointState(name=JOINTS, position=list(BUILTIN_ROBOTS["iiwa"].home),
+                             velocity=[0.0] * 7)
+            msg.header.stamp.nanosec = k * 1_000_000
+            n = node.core.stats["commands"]
+            pub.publish(msg)
+            wait(lambda n=n: node.core.stats["commands"] > n, 2.0)
+
+    try:
+        wait(lambda: pub.get_subscription_count() and node._err_pub.get_subscription_count())
+        states(range(1, 51))
+        wait(lambda: len(errs) >= 5, 2.0)
+        assert errs == [k * 10_000_000 for k in range(1, 6)], errs
+        assert writes == {"reference": 0, "controller_state": 0}
+        probe.create_subscription(JointState, "/motion_controller/reference",
+                                  lambda m: refs.append(m.header.stamp.nanosec), 100)
+        wait(lambda: node._ref_pub.get_subscription_count())
+        states(range(51, 101))
+        wait(lambda: len(refs) >= 5, 2.0)
+        assert refs == [k * 10_000_000 for k in range(6, 11)], refs
+        assert writes == {"reference": 5, "controller_state": 0}
+    finally:
+        ex.shutdown(timeout_sec=1.0)
+        probe.destroy_node()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+def test_diagnostics_go_to_readers_only_and_the_message_is_refilled_in_place():
+    """/diagnostics is not written while no one reads it; once a reader has matched it gets
+    the control loop's status. The message is refilled, not rebuilt: a key keeps its KeyValue
+    and takes its new value, a new key is appended, a key gone is dropped."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from motion_control.ros.controller_node import ControllerNode
+    from motion_control.ros.messages import DiagnosticsMessage
+
+    d = DiagnosticsMessage("n: loop", "arm")
+    first = d.fill(b"\x00", "running", {"a": "1", "b": "2"})
+    a_kv = first.values[0]
+    second = d.fill(b"\x01", "stale", {"a": "3", "c": "4"})
+    assert second is first and second.values[0] is a_kv
+    assert [(kv.key, kv.value) for kv in second.values] == [("a", "3"), ("c", "4")]
+    assert (second.level, second.message, second.name, second.hardware_id) == (
+        b"\x01", "stale", "n: loop", "arm")
+
+    ctx = _context("--params-file", str(IIWA))
+    node = ControllerNode(context=ctx)
+    probe = rclpy.create_node("probe", context=ctx)
+    writes = []
+    publish = node._diag_pub.publish
+    node._diag_pub.publish = lambda msg: (writes.append(1), publish(msg))
+    got = []
+    ex = make_executor("events", ctx)
+    ex.add_node(node)
+    ex.add_node(probe)
+
+    def wait(until, timeout=10.0):
+        end = time.monotonic() + timeout
+        while not until() and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+
+    try:
+        node._publish_diagnostics()
+        assert writes == []
+        probe.create_subscription(DiagnosticArray, "/diagnostics", got.append, 10)
+        wait(lambda: node._diag_pub.get_subscription_count())
+        node._publish_diagnostics()
+        wait(lambda: got, 5.0)
+        assert writes == [1]
+        status = got[0].status[0]
+        assert status.name == "/motion_controller: control loop"
+        assert {kv.key: kv.value for kv in status.values}["law"] == node.core.law.name
+    finally:
+        ex.shutdown(timeout_sec=1.0)
+        probe.destroy_node()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
 def test_in_one_process_monitoring_and_clock_wait_until_the_sim_has_taken_the_command():
     """The sim (realtime) and the controller on one executor, spun as run() spins them: the
     monitor topics and /clock go out only once the sim holds the answer to its state (or

@@ -34,6 +34,7 @@ from motion_control.core.robots import BUILTIN_ROBOTS
 from motion_control.core.warm import load as load_kernels
 from motion_control.ros.follow_action import FollowJointTrajectoryServer
 from motion_control.ros.messages import (
+    DiagnosticsMessage,
     digest,
     pose_to_se3,
     se3_to_pose,
@@ -117,6 +118,8 @@ class ControllerNode(Node):
         self._task_ref_pub = self.create_publisher(PoseStamped, "~/task_reference", 10)
         self._task_err_pub = self.create_publisher(JointState, "~/task_error", 10)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._diag = DiagnosticsMessage(f"{self.get_fully_qualified_name()}: control loop",
+                                        self.model.name)
         self._status_pub = self.create_publisher(DiagnosticStatus, "~/trajectory_status",
                                                  STATUS_QOS)
         self.create_subscription(JointState, "joint_states", self._on_state, 10)
@@ -240,7 +243,10 @@ class ControllerNode(Node):
 
     def _publish_monitor(self) -> None:
         """The monitor topics of the last state answered when monitoring was due, from what
-        that command was computed from (``Answered``), stamped with that state's stamp."""
+        that command was computed from (``Answered``), stamped with that state's stamp. A
+        topic no one reads is not written (as a DDS writer delivers only to matched readers,
+        a reader sees the same samples either way): building and writing the three joint
+        topics held the loop thread ~0.3 ms live, at every 10th command, for nobody."""
         m = self._monitored
         if m is None:
             return
@@ -248,11 +254,17 @@ class ControllerNode(Node):
         if m.law.space == "task":
             r, e = self._task_ref_msg, self._task_err_msg
             r.header.stamp = e.header.stamp = m.stamp
-            e.header.frame_id = m.law.name
-            se3_to_pose(m.q_d, r.pose)
-            e.position, e.velocity = m.error.tolist(), m.error_rate.tolist()
-            self._task_ref_pub.publish(r)
-            self._task_err_pub.publish(e)
+            if self._task_ref_pub.get_subscription_count():
+                se3_to_pose(m.q_d, r.pose)
+                self._task_ref_pub.publish(r)
+            if self._task_err_pub.get_subscription_count():
+                e.header.frame_id = m.law.name
+                e.position, e.velocity = m.error.tolist(), m.error_rate.tolist()
+                self._task_err_pub.publish(e)
+            return
+        read = (self._ref_pub.get_subscription_count(), self._err_pub.get_subscription_count(),
+                self.follow.state_readers())
+        if not any(read):
             return
         o, r, e = self.core.out, self._ref_msg, self._err_msg
         r.header.stamp = e.header.stamp = m.stamp
@@ -260,9 +272,12 @@ class ControllerNode(Node):
         r.position, r.velocity = m.q_d[o].tolist(), m.v_d[o].tolist()
         r.effort = m.tau[o].tolist()
         e.position, e.velocity = (m.q_d - m.q)[o].tolist(), (m.v_d - m.v)[o].tolist()
-        self._ref_pub.publish(r)
-        self._err_pub.publish(e)
-        self.follow.publish_state(r, e, m.q[o], m.v[o], m.a_d[o])
+        if read[0]:
+            self._ref_pub.publish(r)
+        if read[1]:
+            self._err_pub.publish(e)
+        if read[2]:
+            self.follow.publish_state(r, e, m.q[o], m.v[o], m.a_d[o])
 
     def _answer_input(self, msg, topic: str, reason: str | None) -> None:
         """~/trajectory_status: what became of one input message (level OK: it runs; ERROR:
@@ -311,17 +326,18 @@ class ControllerNode(Node):
             self._cmd_pub.publish(self._safe_cmd)
 
     def diagnostics(self) -> DiagnosticStatus:
-        """The control loop's health as one DiagnosticStatus."""
+        """The control loop's health as one DiagnosticStatus (refilled by the next call)."""
         level, message, values = self.core.diagnostics()
-        return DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: control loop",
-                                hardware_id=self.model.name, level=bytes([level]),
-                                message=message,
-                                values=[KeyValue(key=k, value=v) for k, v in values.items()])
+        return self._diag.fill(bytes([level]), message, values)
 
     def _publish_diagnostics(self) -> None:
-        msg = DiagnosticArray(status=[self.diagnostics()])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self._diag_pub.publish(msg)
+        """/diagnostics, when someone reads it (a DDS writer delivers only to matched readers:
+        the same samples reach them either way)."""
+        if not self._diag_pub.get_subscription_count():
+            return
+        self.diagnostics()
+        self._diag.msg.header.stamp = self.get_clock().now().to_msg()
+        self._diag_pub.publish(self._diag.msg)
 
 
 def main(args: list[str] | None = None) -> int:

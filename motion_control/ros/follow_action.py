@@ -134,6 +134,10 @@ class FollowJointTrajectoryServer:
         self._active.publish_feedback(f)
 
     # -------------------------------------------------------------------- ~/controller_state
+    def state_readers(self) -> int:
+        """How many readers ~/controller_state has."""
+        return self._state_pub.get_subscription_count()
+
     def publish_state(self, reference: JointState, error: JointState, q: np.ndarray,
                       v: np.ndarray, a_d: np.ndarray) -> None:
         """~/controller_state at a joint law's state, from the ~/reference and ~/error just

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 from builtin_interfaces.msg import Duration, Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Pose, Twist
 from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
@@ -21,6 +22,39 @@ def stamp_to_sec(stamp: Time | Duration) -> float:
 def stamp_to_ns(stamp: Time) -> int:
     """A builtin_interfaces/Time as integer nanoseconds (exact: the lockstep answer label)."""
     return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+class DiagnosticsMessage:
+    """One node's /diagnostics message (a DiagnosticArray of one DiagnosticStatus), kept and
+    refilled at each publish: the KeyValue of a key is made once and only its value changes.
+    Made anew each time, the 30-odd KeyValues of the controller's status took ~60 µs of the
+    ~220 µs a publish held the loop thread in-process (0.7 ms live)."""
+
+    def __init__(self, name: str, hardware_id: str) -> None:
+        self.msg = DiagnosticArray(status=[DiagnosticStatus(name=name, hardware_id=hardware_id)])
+        self._kept: dict[str, KeyValue] = {}
+
+    def __repr__(self) -> str:
+        return f"DiagnosticsMessage({self.status.name!r}, {len(self._kept)} keys)"
+
+    @property
+    def status(self) -> DiagnosticStatus:
+        return self.msg.status[0]
+
+    def fill(self, level: bytes, message: str, values: dict[str, str]) -> DiagnosticStatus:
+        """The status with this level, message and key → value (in that order); returned, and
+        refilled by the next call."""
+        kept = self._kept
+        out = []
+        for k, v in values.items():
+            kv = kept.get(k)
+            if kv is None:
+                kv = kept[k] = KeyValue(key=k)
+            kv.value = v
+            out.append(kv)
+        s = self.status
+        s.level, s.message, s.values = level, message, out
+        return s
 
 
 def _canonical(value):

@@ -114,7 +114,11 @@ def test_target_pose_and_task_trajectory_are_followed(task_system):
     t = s.sim_time()
     s.wait_sim_time(t + 2.5)
     moving = [e for e in s.task_errors if t < stamp(e) < t + 2.0]
-    assert len(moving) > 300
+    # monitor_every = 1, but a sample the loop had no slack for is dropped by design (alone
+    # 1,000-1,500 of the 2,000 came through; 284 once in a full suite): what the check below
+    # needs is samples all along the move, in each tenth of it
+    bins = {int((stamp(e) - t) / 0.2) for e in moving}
+    assert len(moving) > 50 and bins == set(range(10)), (len(moving), sorted(bins))
     # measured 0.06 mm; a dropped feedforward gives 6.7 mm
     assert max(np.abs(e.position[:3]).max() for e in moving) < 1e-3
     assert np.linalg.norm(s.pose()[:3, 3] - T0[:3, 3]) < 1e-4

@@ -74,10 +74,17 @@ class Demo:
         if not np.isfinite(tau).all():
             self.non_finite += 1
 
-    def recorder_ready(self) -> bool:
-        """The recorder has subscribed to the controller's error (its bag then holds the run)."""
-        return any(s.node_name == "recorder" for s in
-                   self.node.get_subscriptions_info_by_topic("/motion_controller/error"))
+    @staticmethod
+    def recorder_ready(log: Path) -> bool:
+        """The recorder has recorded the controller's error (its log says so at the first
+        message): its bag then holds the run. Its subscription showing in this node's graph was
+        not enough: the controller's writer may match it later, and what it writes before
+        reaches no one (seen once in a full suite: a bag whose ~/error began 1.3 s into the
+        run, the first law missing from the table)."""
+        try:
+            return "/motion_controller/error: recording from" in log.read_text()
+        except OSError:
+            return False
 
     def sim_time(self) -> float:
         return self.errors[-1][0] if self.errors else -1.0
@@ -193,7 +200,8 @@ def _run_ros(args, signals) -> int:
         spin_until(executor, lambda: demo.sim_time() > 0.2, 60, "the control loop to run",
                    signals)
         duration = args.seconds_per_law * len(LAWS)
-        spin_until(executor, lambda: demo.recorder_ready(), 20, "the recorder", signals)
+        spin_until(executor, lambda: demo.recorder_ready(out / "record.log"), 20,
+                   "the recorder", signals)
         from trajectory_msgs.msg import JointTrajectory
 
         from motion_control.cli.send_trajectory import NoAnswerError, send

@@ -9,6 +9,7 @@ import subprocess
 import sys
 import threading
 import time
+from contextlib import contextmanager
 
 import numpy as np
 import pytest
@@ -30,6 +31,34 @@ def _context(*args: str) -> Context:
     ctx = Context()
     rclpy.init(context=ctx, domain_id=fresh_domain(), args=["x", "--ros-args", *args])
     return ctx
+
+
+@contextmanager
+def _controller_and_probe():
+    """(node, probe, wait): a ControllerNode (iiwa's params file) and
+    a probe node on one fresh context and one EventsExecutor; ``wait(until, timeout=10)`` spins
+    until ``until()`` or the timeout. Torn down on leaving."""
+    from motion_control.ros.controller_node import ControllerNode
+
+    ctx = _context("--params-file", str(IIWA))
+    node = ControllerNode(context=ctx)
+    probe = rclpy.create_node("probe", context=ctx)
+    ex = make_executor("events", ctx)
+    ex.add_node(node)
+    ex.add_node(probe)
+
+    def wait(until, timeout: float = 10.0) -> None:
+        end = time.monotonic() + timeout
+        while not until() and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+
+    try:
+        yield node, probe, wait
+    finally:
+        ex.shutdown(timeout_sec=1.0)
+        probe.destroy_node()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
 
 
 def test_the_realtime_sim_steps_on_the_spinning_thread_at_its_deadlines():
@@ -123,46 +152,27 @@ def test_by_default_the_monitor_topics_carry_every_tenth_command():
     with the state it answers; the command answers every state."""
     from std_msgs.msg import Float64MultiArray
 
-    from motion_control.ros.controller_node import ControllerNode
-
-    ctx = _context("--params-file", str(IIWA))
-    node = ControllerNode(context=ctx)
-    probe = rclpy.create_node("probe", context=ctx)
-    refs, errs, cmds = [], [], []
-    probe.create_subscription(JointState, "/motion_controller/reference",
-                              lambda m: refs.append(m.header.stamp.nanosec), 100)
-    probe.create_subscription(JointState, "/motion_controller/error",
-                              lambda m: errs.append(m.header.stamp.nanosec), 100)
-    probe.create_subscription(Float64MultiArray, "/effort_controller/commands",
-                              lambda m: cmds.append(1), 1000)
-    pub = probe.create_publisher(JointState, "/joint_states", 1000)
-    ex = make_executor("events", ctx)
-    ex.add_node(node)
-    ex.add_node(probe)
-    try:
-        end = time.monotonic() + 10
-        while not (pub.get_subscription_count() and node._ref_pub.get_subscription_count() and
-                   node._cmd_pub.get_subscription_count()) and time.monotonic() < end:
-            ex.spin_once(timeout_sec=0.05)
+    with _controller_and_probe() as (node, probe, wait):
+        refs, errs, cmds = [], [], []
+        probe.create_subscription(JointState, "/motion_controller/reference",
+                                  lambda m: refs.append(m.header.stamp.nanosec), 100)
+        probe.create_subscription(JointState, "/motion_controller/error",
+                                  lambda m: errs.append(m.header.stamp.nanosec), 100)
+        probe.create_subscription(Float64MultiArray, "/effort_controller/commands",
+                                  lambda m: cmds.append(1), 1000)
+        pub = probe.create_publisher(JointState, "/joint_states", 1000)
+        wait(lambda: pub.get_subscription_count() and node._ref_pub.get_subscription_count()
+             and node._cmd_pub.get_subscription_count())
         q0 = list(BUILTIN_ROBOTS["iiwa"].home)
         for k in range(1, 101):
             msg = JointState(name=JOINTS, position=q0, velocity=[0.0] * 7)
             msg.header.stamp.nanosec = k * 1_000_000
             pub.publish(msg)
-            end = time.monotonic() + 2
-            while len(cmds) < k and time.monotonic() < end:
-                ex.spin_once(timeout_sec=0.05)
-        end = time.monotonic() + 2
-        while min(len(refs), len(errs)) < 10 and time.monotonic() < end:
-            ex.spin_once(timeout_sec=0.05)
+            wait(lambda k=k: len(cmds) >= k, 2.0)
+        wait(lambda: min(len(refs), len(errs)) >= 10, 2.0)
         assert len(cmds) == 100
         assert refs == errs, (refs, errs)
         assert refs == [k * 10_000_000 for k in range(1, 11)], refs
-    finally:
-        ex.shutdown(timeout_sec=1.0)
-        probe.destroy_node()
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
 
 
 def _scheduling(pid: int, skip: str = "") -> tuple[set[int], set[frozenset[int]]]:
@@ -346,41 +356,28 @@ def test_a_monitor_topic_no_one_reads_is_not_written():
     """With a reader on ~/error only, ~/error carries every tenth command while ~/reference
     and ~/controller_state are never written (their publish is never called); once a reader
     joins ~/reference, it gets the samples from then on."""
-    from motion_control.ros.controller_node import ControllerNode
+    with _controller_and_probe() as (node, probe, wait):
+        writes = {"reference": 0, "controller_state": 0}
+        for name, pub in (("reference", node._ref_pub), ("controller_state",
+                                                         node.follow._state_pub)):
+            def counted(msg, pub=pub, name=name, publish=pub.publish):
+                writes[name] += 1
+                publish(msg)
+            pub.publish = counted
+        errs, refs = [], []
+        probe.create_subscription(JointState, "/motion_controller/error",
+                                  lambda m: errs.append(m.header.stamp.nanosec), 100)
+        pub = probe.create_publisher(JointState, "/joint_states", 1000)
 
-    ctx = _context("--params-file", str(IIWA))
-    node = ControllerNode(context=ctx)
-    probe = rclpy.create_node("probe", context=ctx)
-    writes = {"reference": 0, "controller_state": 0}
-    for name, pub in (("reference", node._ref_pub), ("controller_state",
-                                                     node.follow._state_pub)):
-        def counted(msg, pub=pub, name=name, publish=pub.publish):
-            writes[name] += 1
-            publish(msg)
-        pub.publish = counted
-    errs, refs = [], []
-    probe.create_subscription(JointState, "/motion_controller/error",
-                              lambda m: errs.append(m.header.stamp.nanosec), 100)
-    pub = probe.create_publisher(JointState, "/joint_states", 1000)
-    ex = make_executor("events", ctx)
-    ex.add_node(node)
-    ex.add_node(probe)
+        def states(ks):
+            for k in ks:
+                msg = JointState(name=JOINTS, position=list(BUILTIN_ROBOTS["iiwa"].home),
+                                 velocity=[0.0] * 7)
+                msg.header.stamp.nanosec = k * 1_000_000
+                n = node.core.stats["commands"]
+                pub.publish(msg)
+                wait(lambda n=n: node.core.stats["commands"] > n, 2.0)
 
-    def wait(until, timeout=10.0):
-        end = time.monotonic() + timeout
-        while not until() and time.monotonic() < end:
-            ex.spin_once(timeout_sec=0.05)
-
-    def states(ks):
-        for k in ks:
-            msg = JointState(name=JOINTS, position=list(BUILTIN_ROBOTS["iiwa"].home),
-                             velocity=[0.0] * 7)
-            msg.header.stamp.nanosec = k * 1_000_000
-            n = node.core.stats["commands"]
-            pub.publish(msg)
-            wait(lambda n=n: node.core.stats["commands"] > n, 2.0)
-
-    try:
         wait(lambda: pub.get_subscription_count() and node._err_pub.get_subscription_count())
         states(range(1, 51))
         wait(lambda: len(errs) >= 5, 2.0)
@@ -393,11 +390,6 @@ def test_a_monitor_topic_no_one_reads_is_not_written():
         wait(lambda: len(refs) >= 5, 2.0)
         assert refs == [k * 10_000_000 for k in range(6, 11)], refs
         assert writes == {"reference": 5, "controller_state": 0}
-    finally:
-        ex.shutdown(timeout_sec=1.0)
-        probe.destroy_node()
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
 
 
 def test_diagnostics_go_to_readers_only_and_the_message_is_refilled_in_place():
@@ -406,7 +398,6 @@ def test_diagnostics_go_to_readers_only_and_the_message_is_refilled_in_place():
     and takes its new value, a new key is appended, a key gone is dropped."""
     from diagnostic_msgs.msg import DiagnosticArray
 
-    from motion_control.ros.controller_node import ControllerNode
     from motion_control.ros.messages import DiagnosticsMessage
 
     d = DiagnosticsMessage("n: loop", "arm")
@@ -418,23 +409,11 @@ def test_diagnostics_go_to_readers_only_and_the_message_is_refilled_in_place():
     assert (second.level, second.message, second.name, second.hardware_id) == (
         b"\x01", "stale", "n: loop", "arm")
 
-    ctx = _context("--params-file", str(IIWA))
-    node = ControllerNode(context=ctx)
-    probe = rclpy.create_node("probe", context=ctx)
-    writes = []
-    publish = node._diag_pub.publish
-    node._diag_pub.publish = lambda msg: (writes.append(1), publish(msg))
-    got = []
-    ex = make_executor("events", ctx)
-    ex.add_node(node)
-    ex.add_node(probe)
-
-    def wait(until, timeout=10.0):
-        end = time.monotonic() + timeout
-        while not until() and time.monotonic() < end:
-            ex.spin_once(timeout_sec=0.05)
-
-    try:
+    with _controller_and_probe() as (node, probe, wait):
+        writes = []
+        publish = node._diag_pub.publish
+        node._diag_pub.publish = lambda msg: (writes.append(1), publish(msg))
+        got = []
         node._publish_diagnostics()
         assert writes == []
         probe.create_subscription(DiagnosticArray, "/diagnostics", got.append, 10)
@@ -445,11 +424,6 @@ def test_diagnostics_go_to_readers_only_and_the_message_is_refilled_in_place():
         status = got[0].status[0]
         assert status.name == "/motion_controller: control loop"
         assert {kv.key: kv.value for kv in status.values}["law"] == node.core.law.name
-    finally:
-        ex.shutdown(timeout_sec=1.0)
-        probe.destroy_node()
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
 
 
 def test_in_one_process_monitoring_and_clock_wait_until_the_sim_has_taken_the_command():

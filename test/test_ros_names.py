@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+
 import numpy as np
 import pytest
 from builtin_interfaces.msg import Duration
@@ -9,7 +11,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from ros_helpers import IIWA, JOINTS, Q0, Session, stamp
+from ros_helpers import BIN, IIWA, JOINTS, Q0, Session, fresh_domain, ros_env, stamp
 
 pytestmark = pytest.mark.timeout(180)
 
@@ -95,3 +97,18 @@ def test_remapped_topics_carry_the_loop(tmp_path):
                        60, "the loop on the remapped topics")
         probe.wait_for(lambda: len(seen["/arm/torque"]) > 10, 10, "commands on /arm/torque")
         assert not seen["/joint_states"]
+
+
+@pytest.mark.parametrize("exe", [["sim"], ["controller"], ["record", "-o", "unused"],
+                                 ["param", "get", "/motion_controller", "controller"]])
+def test_a_command_line_rcl_refuses_is_one_clear_line_and_exit_2(exe, tmp_path):
+    """A -p value that is not YAML (a URDF's text pasted on the command line): rcl refuses it;
+    each program says so in one line naming the parameter and what to do, exits 2, no
+    traceback, and leaves nothing behind (no bag folder)."""
+    r = subprocess.run([str(BIN / exe[0]), *exe[1:], "--ros-args", "-p",
+                        "robot_description:=a: b: c"], cwd=tmp_path,
+                       env=ros_env(fresh_domain()), capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2, (r.returncode, r.stderr)
+    assert "the --ros-args were refused" in r.stderr and "robot_description" in r.stderr
+    assert "--params-file" in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert not any(tmp_path.iterdir())

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import importlib
 import signal
+import sys
 
 
 def _run(module: str) -> int:
@@ -20,6 +21,18 @@ def _run(module: str) -> int:
         if interrupted:
             return 130
         return main()
+    except RuntimeError as exc:
+        # rcl refusing the command line (a -p value that is not YAML, such as a URDF's text
+        # pasted after robot_description:=) raises from rclpy.init or remove_ros_args in any
+        # program: one line naming what to change, exit 2, not a traceback
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
+        if not isinstance(exc, _rclpy.RCLError):
+            raise
+        print(f"{module.rsplit('.', 1)[-1]}: error: the --ros-args were refused (check each "
+              f"-p NAME:=VALUE; a long text such as a URDF goes in a --params-file): {exc}",
+              file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         # a Ctrl-C just as the default handler came back (seen: raised inside the restore
         # itself, a traceback), or before the program's own handlers are in place

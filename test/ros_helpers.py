@@ -250,26 +250,25 @@ class System:
             if velocities is not None:
                 pt.velocities = [float(x) for x in velocities[i]]
             msg.points.append(pt)
-        self.probe.wait_for(lambda: self.traj_pub.get_subscription_count() > 0, 20,
-                            "the controller's trajectory subscription")
-        # A writer can see the reader before the reader has matched the writer, and DDS then
-        # drops the message: publish until the reference starts moving (3 tries, bounded).
+        # the package's confirmed send: published once both ends have matched, answered on
+        # ~/trajectory_status. Resending on a guess (the reference not seen moving within
+        # 0.5 s) restarted a trajectory the controller had taken, from wherever the arm was
+        # (seen once in a full suite: the arm 0.31 s behind the test's clock)
+        from motion_control.cli.send_trajectory import send
+
         self.probe.wait_for(lambda: bool(self.references), 20, "the controller's reference")
-        for _ in range(6):
-            before = list(self.references[-1].position) if self.references else None
-            sent_at = self.sim_time()
-            self.traj_pub.publish(msg)
-            end = sent_at + 0.05
-            try:
-                self.probe.wait_for(lambda b=before, e=end: self.references and self.sim_time() > e
-                                    and list(self.references[-1].position) != b, 0.5,
-                                    "the reference to move")
-            except AssertionError:
-                continue
-            moved = next((stamp(r) for r in self.references
-                          if stamp(r) >= sent_at and list(r.position) != before), sent_at)
-            return moved
-        raise AssertionError("the controller never took the trajectory")
+        before = list(self.references[-1].position)
+        sent_at = self.sim_time()
+        answer = send(self.probe.node, lambda t: self.probe.executor.spin_once(timeout_sec=t),
+                      msg, "joint_trajectory", wait=20)
+        assert answer.level == answer.OK, f"the trajectory was refused: {answer.message}"
+
+        def moved():
+            return next((stamp(r) for r in self.references
+                         if stamp(r) >= sent_at and list(r.position) != before), None)
+
+        self.probe.wait_for(lambda: moved() is not None, 5.0, "the reference to move")
+        return moved()
 
     def set_params(self, **values):
         req = SetParameters.Request()

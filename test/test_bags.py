@@ -187,9 +187,10 @@ def test_replay_publishes_with_the_original_timing(tmp_path):
     got: list[float] = []
     probe.node.create_subscription(JointState, "/joint_states",
                                    lambda m: got.append(time.monotonic()), 1000)
+    # --wait 30: the subject is timing, not discovery (which took 3.5 s under load, 5 runs in 12)
     p = subprocess.Popen([str(BIN / "replay"), str(src), "--topics", "/joint_states",
-                          "--rate", "0.5"], env=ros_env(domain), stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True)
+                          "--rate", "0.5", "--wait", "30"], env=ros_env(domain),
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         probe.wait_for(lambda: p.poll() is not None and len(got) >= n_states, 60,
                        "replay to finish")
@@ -204,12 +205,38 @@ def test_replay_publishes_with_the_original_timing(tmp_path):
             p.kill()
         out, err = p.communicate(timeout=10)
         probe.close()
-    assert p.returncode == 0, err
+    assert p.returncode == 0 and err == "", err
     assert len(got) == n_states
     # half speed: twice as long (never faster; a loaded machine may make it a little slower)
     # never faster; slower only by load (an upper bound is a wall-clock judgement: generous)
     assert 0.9 * span / 0.5 < got[-1] - got[0] < 3.0 * span / 0.5, (got[-1] - got[0], span)
 
+
+
+def test_replay_alone_says_it_had_no_subscriber_and_a_ctrl_c_ends_its_wait(tmp_path):
+    """Nobody subscribes: after --wait s one line names the topic and the replay publishes
+    anyway (exit 0); a Ctrl-C during a long wait ends it at once, exit 0, nothing printed."""
+    args = [str(BIN / "replay"), str(GOLDEN[0]), "--topics", "/joint_states", "--rate", "20"]
+    r = subprocess.run([*args, "--wait", "0.5"], capture_output=True, text=True, timeout=60,
+                       env=ros_env(fresh_domain()))
+    assert r.returncode == 0, r.stderr
+    assert "no subscriber on /joint_states after 0.5 s" in r.stderr and "--wait" in r.stderr
+    assert "published 700 messages" in r.stdout
+    domain = fresh_domain()
+    p = subprocess.Popen([*args, "--wait", "120"], env=ros_env(domain),
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    watcher = Probe(domain)  # sees the replay's writer (a graph query: it subscribes to nothing)
+    try:
+        watcher.wait_for(lambda: watcher.node.count_publishers("/joint_states") > 0, 30,
+                         "the replay's publisher")
+    finally:
+        watcher.close()
+    time.sleep(0.5)  # into the wait that follows
+    t0 = time.monotonic()
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=30)
+    assert p.returncode == 0 and time.monotonic() - t0 < 10, (p.returncode, err)
+    assert err == "" and "published" not in out, (out, err)
 
 
 def test_replay_and_record_stop_cleanly_on_ctrl_c_mid_publish(tmp_path):

@@ -225,8 +225,9 @@ def test_every_executable_stops_cleanly_mid_run_on_sigterm_and_the_demo_on_ctrl_
         procs = [session.start("sim", *params), session.start("controller", *params),
                  session.start("record", "-o", str(tmp_path / "bag"), "--quiet"),
                  # the bag's trajectory, again and again, on a topic of its own (the loop is
-                 # not disturbed, and the controller never refuses it with a WARN)
-                 session.start("replay", str(golden), "--loop", "--topics",
+                 # not disturbed, and the controller never refuses it with a WARN); nobody
+                 # reads it, so no wait for a subscriber
+                 session.start("replay", str(golden), "--loop", "--wait", "0", "--topics",
                                "/motion_controller/joint_trajectory", "--ros-args", "-r",
                                "/motion_controller/joint_trajectory:=/replayed_trajectory")]
         from sensor_msgs.msg import JointState

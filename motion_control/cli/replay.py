@@ -22,6 +22,11 @@ from motion_control.ros.run import StopSignals, wait_for_subscribers
 #: --fast publishes reliably with KEEP_ALL: a slow reader makes Fast DDS refuse a sample after
 #: its blocking time ("cannot publish data"), which crashed the replay; it now waits and retries
 BACKPRESSURE_LIMIT = 5.0  # s a reader may stall the replay before it gives up
+#: s to wait for subscribers before the first message. Discovery between two processes took
+#: 0.7-1.1 s from the replay's start on a 2-core machine with two CPU burners, but 3.5-3.7 s in
+#: 5 runs of 12 (a lost discovery message waits for Fast DDS's next announcement, ~3 s on): a
+#: wait of 2 s then lost the first 400-500 of 700 states to a subscriber that was already up.
+WAIT = 8.0
 
 
 def publish(pub, msg, stop) -> None:
@@ -60,8 +65,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--clock", action="store_true", help="publish /clock from the bag's times")
     ap.add_argument("--fast", action="store_true",
                     help="no timing: publish as fast as the subscribers take the messages")
-    ap.add_argument("--wait", type=float, default=2.0,
-                    help="s to wait for subscribers before starting")
+    ap.add_argument("--wait", type=float, default=WAIT,
+                    help="s to wait for a subscriber on every topic before starting "
+                         f"(default {WAIT:g}; 0: start at once)")
     args = ap.parse_args(remove_ros_args(argv)[1:])
     if not args.rate > 0:
         print("replay: --rate must be > 0", file=sys.stderr)
@@ -97,12 +103,17 @@ def main(argv: list[str] | None = None) -> int:
     clock = node.create_publisher(Clock, "/clock", 10) if args.clock else None
     with StopSignals() as stop:  # Ctrl-C ends the replay between two messages
         try:
-            if wait_for_subscribers(node, list(pubs.values()), args.wait):
+            if wait_for_subscribers(node, list(pubs.values()), args.wait,
+                                    lambda: stop.requested):
                 # a writer sees a reader before the reader has matched it: let discovery settle,
                 # or the first messages are dropped (ros2 bag play has --delay for this)
                 end = time.monotonic() + 0.3
                 while time.monotonic() < end:
                     rclpy.spin_once(node, timeout_sec=0.05)
+            elif args.wait > 0 and not stop.requested:
+                alone = [t for t, p in pubs.items() if not p.get_subscription_count()]
+                print(f"replay: no subscriber on {', '.join(alone)} after {args.wait:g} s; "
+                      "publishing anyway (--wait S waits longer)", file=sys.stderr)
             while True:
                 t_bag0, t_wall0 = messages[0].log_time, time.monotonic()
                 for m in messages:

@@ -70,11 +70,13 @@ def print_help(args: Sequence[str] | None, prog: str, summary: str, params) -> b
     return True
 
 
-def wait_for_subscribers(node: Node, publishers, timeout: float) -> bool:
-    """Spin ``node`` until every publisher has a subscriber, at most ``timeout`` s."""
+def wait_for_subscribers(node: Node, publishers, timeout: float,
+                         stopped: Callable[[], bool] = lambda: False) -> bool:
+    """Spin ``node`` until every publisher has a subscriber, at most ``timeout`` s (or until
+    ``stopped()``, a Ctrl-C)."""
     end = time.monotonic() + timeout
     while not all(p.get_subscription_count() for p in publishers):
-        if time.monotonic() > end:
+        if time.monotonic() > end or stopped():
             return False
         rclpy.spin_once(node, timeout_sec=0.05)
     return True

@@ -25,8 +25,8 @@ BACKPRESSURE_LIMIT = 5.0  # s a reader may stall the replay before it gives up
 #: s to wait for subscribers before the first message. Discovery between two processes took
 #: 0.7-1.1 s from the replay's start on a 2-core machine with two CPU burners, but 3.5-3.7 s in
 #: 5 runs of 12 (most likely a lost discovery message waiting for Fast DDS's next
-#: announcement, ~3 s on): a
-#: wait of 2 s then lost the first 400-500 of 700 states to a subscriber that was already up.
+#: announcement, ~3 s on): a wait of 2 s then lost the first 400-500 of 700 states to a
+#: subscriber that was already up.
 WAIT = 8.0
 
 

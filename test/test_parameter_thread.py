@@ -130,9 +130,10 @@ def test_a_switch_is_built_on_the_loop_thread_one_step_per_period_after_a_comman
         assert time.monotonic() < end, "no verdict"
     assert fut.result().results[0].successful
     assert core.law.name == "pd_plus"  # in force when the service answers
-    # the build in parts (settings.build_steps): validation, gains, task settings, law, the
-    # loops, the check of the one loop, the end
-    assert len(steps) == 6
+    # the build in parts (settings.build_steps): the validation, the ω and ζ, the gains, the
+    # limits, the task settings (task_config_steps: 4), the law, the loops, the one loop's
+    # spectral radius at each of the two delays, the end, the apply
+    assert len(steps) == 13
     assert {t for t, _ in steps} == {threading.current_thread()}  # the loop's thread
     answered = [n for _, n in steps]  # the commands the controller had sent at each step
     assert all(b > a for a, b in zip(answered, answered[1:], strict=False)), answered

@@ -24,7 +24,7 @@ from motion_control.core.laws.task_base import (
 )
 from motion_control.core.model import Mismatch, RobotModel
 from motion_control.core.orientation import make_orientation_error
-from motion_control.core.stability import check_loop, law_loops, task_inertia_diagonal
+from motion_control.core.stability import check_loop_steps, law_loops, task_inertia_diagonal
 
 #: Defaults of the law parameters, from their one declaration (core.parameters.LAW). A gain left
 #: at 0 is derived from one bandwidth (ω, ζ) and the model at the configuration the law starts
@@ -140,9 +140,9 @@ def run_steps(steps: Generator[None, None, Any]) -> Any:
 def build_steps(model: RobotModel, values: Mapping[str, Any], q: np.ndarray | None = None,
                 period: float | None = None) -> Generator[None, None, Built]:
     """Validate ``values`` (DEFAULTS overridden) as a whole and build the law they describe, in
-    steps: a generator that yields between the parts of the work (the gains, the task settings,
-    the law, the loops to check, each loop's check; each ~0.05–0.3 ms in-process) and returns
-    the Built. The controller runs one step per period in the slack after a command, so a
+    steps: a generator that yields between the parts of the work (the validation, the gains,
+    the task settings, the law, the loops to check, each spectral radius of each loop) and
+    returns the Built. The controller runs one step per period in the slack after a command, so a
     switch never holds the loop for the whole build (``build`` runs them all at once).
 
     Gains left at 0 are derived at the configuration q (n,) (default: reference_configuration);
@@ -162,6 +162,7 @@ def build_steps(model: RobotModel, values: Mapping[str, Any], q: np.ndarray | No
     if isinstance(name, str):
         law_class(name)  # UnknownLawError with the list of names
     parameters.check_all(parameters.LAW, v)  # types, ranges and choices, as declared
+    yield
     n = model.n
     q = reference_configuration(model) if q is None else np.asarray(q, dtype=float)
     margin = float(v["stability_margin"])
@@ -192,6 +193,7 @@ def build_steps(model: RobotModel, values: Mapping[str, Any], q: np.ndarray | No
     gains = make_gains(n, kp=gains["kp"], kv=gains["kv"], ki=gains["ki"],
                        damping_ratio=zeta_v,
                        integral_limit=v["integral_limit"])
+    yield
     limit_value = v["effort_limit"]
     if np.size(limit_value) == 1 and float(np.ravel(limit_value)[0]) == 0:
         limit = model.effort_limit.copy()
@@ -207,21 +209,23 @@ def build_steps(model: RobotModel, values: Mapping[str, Any], q: np.ndarray | No
         drop_coriolis=v["approximate.drop_coriolis"],
     )
     yield
-    task = task_config(model, v, name, q, derived)
+    task = yield from task_config_steps(model, v, name, q, derived)
     yield
     law = make_law(name, model, gains, mismatch=mismatch, task=task)
     if margin and check:
         yield
         for loop in law_loops(law, q, derived):
-            yield
-            check_loop(loop, period, margin, name)
+            yield from check_loop_steps(loop, period, margin, name)
+        yield  # the last step only applies the law
     return Built(law, limit, v["stale_command"], derived, q.copy(), period, task,
                  v["task.method1_rates"])
 
 
-def task_config(model: RobotModel, v: Mapping[str, Any], name: str,
-                q: np.ndarray | None = None, derived: set[str] | None = None) -> TaskConfig:
-    """The task-space settings, validated whatever the law (a later switch cannot fail).
+def task_config_steps(model: RobotModel, v: Mapping[str, Any], name: str,
+                      q: np.ndarray | None = None, derived: set[str] | None = None
+                      ) -> Generator[None, None, TaskConfig]:
+    """The task-space settings, validated whatever the law (a later switch cannot fail), in
+    steps as build_steps (a generator: each part ~0.1–0.2 ms in-process, 0.43–0.57 ms whole).
 
     task.kp, task.kv entries left at 0 are derived: for the task inverse-dynamics laws
     K_p = ω², K_v = 2ζω; for task_pd_gravity K_p = ω² Λ̄, K_v = 2ζω Λ̄ with
@@ -239,6 +243,7 @@ def task_config(model: RobotModel, v: Mapping[str, Any], name: str,
     make_task_gains(natural_frequency=omega_v, damping_ratio=zeta_v)
     omega = per_joint("task.natural_frequency", omega_v, TASK_DIM)
     zeta = per_joint("task.damping_ratio", zeta_v, TASK_DIM)
+    yield
     use_omega = name in USES_NATURAL_FREQUENCY and np.all(omega > 0)
     # fewer than 6 joints: no task law can run anyway; a joint law uses no task gain (a switch
     # to a task law derives them again, at the configuration of the switch)
@@ -247,6 +252,7 @@ def task_config(model: RobotModel, v: Mapping[str, Any], name: str,
     else:
         lam = task_inertia_diagonal(model, frame, orientation, q)
         dkp, dkv = omega**2 * lam, 2.0 * zeta * omega * lam
+    yield
     tkp = _given_or_derived("task.kp", v["task.kp"], dkp, TASK_DIM, derived)
     tkv = _given_or_derived("task.kv", v["task.kv"], dkv, TASK_DIM, derived)
     if use_omega:
@@ -255,6 +261,7 @@ def task_config(model: RobotModel, v: Mapping[str, Any], name: str,
     gains = make_task_gains(
         kp=tkp, kv=tkv, ki=v["task.ki"], damping_ratio=zeta_v,
         integral_limit=v["task.integral_limit"])
+    yield
     n = model.n
     nkp, nkv = make_nullspace_gains(v["task.nullspace_kp"],
                                     v["task.nullspace_kv"], n)

@@ -21,7 +21,8 @@ only if ``margin`` times them is still stable at both delays.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+import time
+from collections.abc import Callable, Generator, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -112,10 +113,54 @@ def worst(loop: LoopModel, h: float, margin: float) -> tuple[float, int]:
 def check_loop(loop: LoopModel, h: float, margin: float, what: str) -> None:
     """GainError naming the coordinate, the gain and its bound unless ``margin`` times the
     gains is stable at both delays (h the period in s; margin ≥ 1)."""
-    rho, delay = worst(loop, h, margin)
+    for _ in check_loop_steps(loop, h, margin, what):
+        pass
+
+
+def check_loop_steps(loop: LoopModel, h: float, margin: float, what: str
+                     ) -> Generator[None, None, None]:
+    """check_loop in steps, a yield before each spectral radius (one eigenvalue problem of
+    2m–4m, ~0.1–0.3 ms for 7 joints) and before the search for the culprit of a refusal."""
+    scaled = _scaled(loop.gains, margin)
+    radii = []
+    for d in DELAYS:
+        yield
+        radii.append((loop.radius(scaled, h, d), d))
+    rho, delay = max(radii)
     if rho <= MARGINAL:
         return
-    coord, name, value, bound = _culprit(loop, h, margin, delay)
+    yield
+    yield from _refuse_steps(loop, h, margin, what, rho, delay)
+
+
+#: s of work of a refusal's search for its culprit between two yields: the search is many
+#: small eigenvalue problems (72–199 ms in all for 7 joints in-process), and the controller
+#: runs one slice per period in the slack after a command
+SEARCH_SLICE = 1e-4
+
+
+class _Slices:
+    """Yield points for a long search: ``pause()`` yields once SEARCH_SLICE s of work have
+    passed since the search last resumed."""
+
+    def __init__(self) -> None:
+        self.resumed = time.perf_counter()
+
+    def __repr__(self) -> str:
+        return f"_Slices(resumed={self.resumed:.6f})"
+
+    def pause(self) -> Generator[None, None, None]:
+        if time.perf_counter() - self.resumed >= SEARCH_SLICE:
+            yield
+            self.resumed = time.perf_counter()
+
+
+def _refuse_steps(loop: LoopModel, h: float, margin: float, what: str, rho: float,
+                  delay: int) -> Generator[None, None, None]:
+    """Raise the GainError of an unstable loop (ρ at ``delay``): what to change, and to what;
+    in slices of SEARCH_SLICE s of work."""
+    slices = _Slices()
+    coord, name, value, bound = yield from _culprit_steps(loop, h, margin, delay, slices)
     at = (f"at a {h * 1e3:g} ms period"
           + (" with the command held one period" if delay else ""))
     where = f"{name}[{coord}] = {value:.4g} on {loop.coords[coord]}"
@@ -126,7 +171,7 @@ def check_loop(loop: LoopModel, h: float, margin: float, what: str) -> None:
     derived = (f" ({name} was derived from the bandwidth: lower the natural frequency or set "
                f"{name})" if name in loop.derived else "")
     if bound is None:
-        scale = _joint_scale(loop, h, margin, coord)
+        scale = yield from _joint_scale_steps(loop, h, margin, coord, slices)
         given = ", ".join(f"{k}[{coord}] = {v[coord]:.4g}" for k, v in loop.gains.items())
         fix = (f"scale them by less than {scale:.3g} ("
                + ", ".join(f"{k}[{coord}] < {v[coord] * scale:.3g}"
@@ -151,23 +196,35 @@ def _one_dof_stable(loop: LoopModel, coord: int, gains: dict[str, float], h: flo
                for d in DELAYS) <= MARGINAL
 
 
-def _bound(stable: Callable[[float], bool], value: float) -> float | None:
+def _bound_steps(stable: Callable[[float], bool], value: float, slices: _Slices
+                 ) -> Generator[None, None, float | None]:
     """The largest x ≤ value with stable(x), searched on a grid then bisected (the stable set
     may be a window: an undamped loop with a delay is unstable)."""
     grid = [value * f for f in (0.9, 0.7, 0.5, 0.3, 0.1, 0.03, 0.01, 1e-3, 1e-4, 0.0)]
-    below = next((x for x in grid if stable(x)), None)
+    below = None
+    for x in grid:
+        ok = stable(x)
+        yield from slices.pause()
+        if ok:
+            below = x
+            break
     if below is None:
         return None
     i = grid.index(below)
     lo, hi = below, (grid[i - 1] if i else value)
-    for _ in range(40):
+    for _ in range(BISECTIONS):
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if stable(mid) else (lo, mid)
+        yield from slices.pause()
     return lo
 
 
-def _culprit(loop: LoopModel, h: float, margin: float, delay: int):
-    """(coordinate, gain name, value, bound or None) that a user can change.
+#: halvings of a bound's bracket (at most 3.3× wide): 2⁻²⁴ of it, far below the 3 digits shown
+BISECTIONS = 24
+
+
+def _culprit_steps(loop: LoopModel, h: float, margin: float, delay: int, slices: _Slices):
+    """(coordinate, gain name, value, bound or None) that a user can change (a generator).
 
     First each coordinate alone (its own inertia, exact for the decoupled loops): the gain that
     most exceeds its bound. If every coordinate is stable alone, the coupling is at fault: the
@@ -177,13 +234,15 @@ def _culprit(loop: LoopModel, h: float, margin: float, delay: int):
     found = []
     for c in range(m):
         g = {k: float(v[c]) for k, v in loop.gains.items()}
-        if _one_dof_stable(loop, c, g, h, margin):
+        alone = _one_dof_stable(loop, c, g, h, margin)
+        yield from slices.pause()
+        if alone:
             continue
         for name, value in g.items():
             if value <= 0:
                 continue
-            b = _bound(lambda x, c=c, g=g, name=name: _one_dof_stable(
-                loop, c, {**g, name: x}, h, margin), value)
+            b = yield from _bound_steps(lambda x, c=c, g=g, name=name: _one_dof_stable(
+                loop, c, {**g, name: x}, h, margin), value, slices)
             if b is not None:
                 found.append((value / max(b, 1e-300), c, name, value, b))
                 break
@@ -204,14 +263,16 @@ def _culprit(loop: LoopModel, h: float, margin: float, delay: int):
             g[name][coord] = x
             return worst(LoopModel(loop.coords, g, loop.matrices), h, margin)[0] <= MARGINAL
 
-        b = _bound(stable, float(values[coord])) if values[coord] > 0 else None
+        b = (yield from _bound_steps(stable, float(values[coord]), slices)
+             if values[coord] > 0 else None)
         if b is not None:
             return coord, name, float(values[coord]), b
     name = next(iter(loop.gains))
     return coord, name, float(loop.gains[name][coord]), None
 
 
-def _joint_scale(loop: LoopModel, h: float, margin: float, coord: int) -> float | None:
+def _joint_scale_steps(loop: LoopModel, h: float, margin: float, coord: int, slices: _Slices
+                       ) -> Generator[None, None, float | None]:
     """The largest factor by which all gains of one coordinate can be scaled, together, and the
     loop is stable (None if none below 1 is)."""
     def stable(f):
@@ -220,14 +281,20 @@ def _joint_scale(loop: LoopModel, h: float, margin: float, coord: int) -> float 
             v[coord] *= f
         return worst(LoopModel(loop.coords, g, loop.matrices), h, margin)[0] <= MARGINAL
 
-    grid = [10.0**-k for k in range(1, 8)]
-    below = next((f for f in grid if stable(f)), None)
+    below = None
+    for f in (10.0**-k for k in range(1, 8)):
+        ok = stable(f)
+        yield from slices.pause()
+        if ok:
+            below = f
+            break
     if below is None:
         return None
     lo, hi = below, below * 10
-    for _ in range(40):
+    for _ in range(BISECTIONS):
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if stable(mid) else (lo, mid)
+        yield from slices.pause()
     return lo
 
 

@@ -17,6 +17,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from motion_control.ros.messages import DiagnosticsMessage
+from motion_control.ros.node_log import NodeLog
 from motion_control.ros.parameters import declare
 from motion_control.ros.run import DeferredWork, apply_scheduling
 from sim_bridge.core import STARTUP_REOFFER, SimCore, load_world
@@ -28,8 +29,9 @@ class SimNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__("sim_bridge", **kwargs)
+        self._log = NodeLog(self.get_logger())  # rclpy's costs 0.7 ms a message (node_log)
         values = declare(self, SIM)
-        self.world, what, self._tmp = load_world(values, self.get_logger())
+        self.world, what, self._tmp = load_world(values, self._log)
         w = self.world
         self.publish_clock = values["publish_clock"]
         self.clock_every = int(values["clock_every"])
@@ -42,7 +44,7 @@ class SimNode(Node):
         # /clock and /diagnostics in a period's slack, never between a deadline and its
         # step or between a state and its answer (run())
         self.deferred = DeferredWork(self.slack)
-        self.core = SimCore(w, values, self.get_logger(), self._publish_state,
+        self.core = SimCore(w, values, self._log, self._publish_state,
                             self._state_pub.get_subscription_count)
         self.mode = self.core.mode
         self.create_subscription(Float64MultiArray, "effort_controller/commands",
@@ -62,9 +64,9 @@ class SimNode(Node):
                                         "pybullet")
         self.create_timer(1.0, lambda: self.deferred.due(self._publish_diagnostics),
                           clock=steady)
-        self.get_logger().info(f"{what}: {w.n} joints {w.joint_names}, {self.mode}, "
+        self._log.info(f"{what}: {w.n} joints {w.joint_names}, {self.mode}, "
                                f"dt = {values['time_step']} s")
-        apply_scheduling(values["realtime_priority"], values["cpu_affinity"], self.get_logger())
+        apply_scheduling(values["realtime_priority"], values["cpu_affinity"], self._log)
         self.core.start()
 
     def next_deadline(self) -> float | None:

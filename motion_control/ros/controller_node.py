@@ -43,6 +43,7 @@ from motion_control.ros.messages import (
     task_points,
     trajectory_points,
 )
+from motion_control.ros.node_log import NodeLog
 from motion_control.ros.parameter_thread import HandedChange, ParameterThread
 from motion_control.ros.parameters import declare
 from motion_control.ros.run import DeferredWork, apply_scheduling
@@ -98,15 +99,16 @@ class ControllerNode(Node):
         #: changes the parameter thread handed over, oldest first, until the loop thread has
         #: run their steps (_advance)
         self._handed: deque[HandedChange] = deque()
+        self._log = NodeLog(self.get_logger())  # rclpy's costs 0.7 ms a message (node_log)
         values = declare(self, parameters.CONTROLLER)
         self.model = load_model(values)
         # JTC's per-joint constraints.<joint>.trajectory and .goal, once the joints are known
         values.update(declare(self, parameters.joint_constraints(self.model.joint_names)))
-        self.core = ControllerCore(self.model, values, self.get_logger())
+        self.core = ControllerCore(self.model, values, self._log)
         # the loop's compiled kernels, now: neither the first step nor a switch to a task law
         # loads them in the loop
         seconds = load_kernels(self.model)
-        self.get_logger().debug(f"the loop's kernels loaded in {seconds:.2f} s")
+        self._log.debug(f"the loop's kernels loaded in {seconds:.2f} s")
         self.add_on_set_parameters_callback(self._on_set_parameters)
         n = self.model.n
         names = self.core.joint_names
@@ -146,11 +148,11 @@ class ControllerNode(Node):
         self._task_ref_msg = PoseStamped()
         self._task_ref_msg.header.frame_id = self.model.base_frame
         self._task_err_msg = JointState(name=TASK_AXES)
-        self.get_logger().info(
+        self._log.info(
             f"{self.model.name}: {n} joints {names}, effort limits "
             f"{np.round(self.core.loop.upper, 3).tolist()}; {self.core.describe()} (gains "
             f"derived again at the first state)")
-        apply_scheduling(values["realtime_priority"], values["cpu_affinity"], self.get_logger())
+        apply_scheduling(values["realtime_priority"], values["cpu_affinity"], self._log)
         self._params = ParameterThread(self)  # after the scheduling: it is not realtime
 
     def destroy_node(self) -> None:
@@ -190,7 +192,7 @@ class ControllerNode(Node):
                 return SetParametersResult(successful=False, reason=result)
             change = result
         if change.built is not None:
-            self.get_logger().info(change.describe())
+            self._log.info(change.describe())
         return SetParametersResult(successful=True)
 
     def _advance(self) -> None:

@@ -3,13 +3,17 @@ a realtime plant without physics (a JointState at absolute 1 ms deadlines, iiwa 
 the executor's own thread as the realtime sim does) against a controller process, and times
 every answer (state published -> its command received, matched by the answer's label).
 
-Phases alternate in one run: quiet, then one switch every 0.5 s (six joint laws in turn), ...
-The switches come from a process of their own, as ``ros2 param set``'s do (a plant that also
-sent them would be late for its own deadlines while it handles the answer). For each switch,
-the 50 ms from its request: the longest answer and the periods missed (an answer not back by
-the next deadline); for the quiet phases, the same over 50 ms windows every 0.5 s. A switch
-that holds the loop thread for k periods shows as k missed periods in every switch window; the
-noise of the machine shows in the quiet windows as well.
+Phases alternate in one run: quiet, then one switch every 0.5 s (six joint laws in turn), then
+the same requests every 0.5 s to another node (``bench_other``, a process of its own that
+only stores the parameter), ... The switches come from a process of their own, as
+``ros2 param set``'s do (a plant that also sent them would be late for its own deadlines while
+it handles the answer). For each request, the 50 ms from it: the longest answer and the
+periods missed (an answer not back by the next deadline); for the quiet phases, the same over
+50 ms windows every 0.5 s. A switch that holds the loop thread for k periods shows as k missed
+periods in every switch window; the noise of the machine shows in the quiet windows, and what
+a request costs the plant and controller on a 2-core machine without the controller doing
+anything (the requesting process's own CPU) shows in the other node's windows: the baseline
+of a switch's cost, measured in the same run.
 
 Run: python bench/bench_switch_latency.py [--rounds 3] [--seconds 4]
 """
@@ -51,68 +55,105 @@ def main() -> None:
     ap.add_argument("--controller", default="motion_control.ros.controller_node",
                     help="the module run as the controller (python -m)")
     ap.add_argument("--switch-at", default="", help=argparse.SUPPRESS)  # the switcher process
+    ap.add_argument("--other-at", default="", help=argparse.SUPPRESS)
+    ap.add_argument("--other", action="store_true", help=argparse.SUPPRESS)  # bench_other
     args = ap.parse_args()
+    if args.other:
+        return other_node()
     if args.switch_at:
-        return switcher([float(t) for t in args.switch_at.split(",")])
+        return switcher([float(t) for t in args.switch_at.split(",")],
+                        [float(t) for t in args.other_at.split(",")])
     e = env()
     procs = start_nodes([args.controller],
                         ["--params-file", str(config_dir() / "iiwa.yaml")], e)
+    procs.append(subprocess.Popen([sys.executable, __file__, "--other"], env=e))
     # the schedule, in wall-clock time (time.time(), shared by the processes): phases start
-    # after the plant's warm-up; a mark every 0.5 s, a switch at each mark of a switching phase
+    # after the plant's warm-up; a mark every 0.5 s, a request at each mark of a switching
+    # phase (to the controller) and of an other phase (to bench_other)
     begin = time.time() + START
-    quiet_marks, switch_marks = [], []
+    quiet_marks, switch_marks, other_marks = [], [], []
+    marks = 0.25 + 0.5 * np.arange(int(args.seconds / 0.5))
     for r in range(args.rounds):
-        t0 = begin + 2 * r * args.seconds
-        quiet_marks += list(t0 + 0.25 + 0.5 * np.arange(int(args.seconds / 0.5)))
-        switch_marks += list(t0 + args.seconds + 0.25 + 0.5 * np.arange(int(args.seconds / 0.5)))
-    sw = subprocess.Popen([sys.executable, __file__, "--switch-at",
-                           ",".join(f"{t:.6f}" for t in switch_marks)], env=e,
+        t0 = begin + 3 * r * args.seconds
+        quiet_marks += list(t0 + marks)
+        switch_marks += list(t0 + args.seconds + marks)
+        other_marks += list(t0 + 2 * args.seconds + marks)
+    sw = subprocess.Popen([sys.executable, __file__,
+                           "--switch-at", ",".join(f"{t:.6f}" for t in switch_marks),
+                           "--other-at", ",".join(f"{t:.6f}" for t in other_marks)], env=e,
                           stdout=subprocess.PIPE, text=True)
     try:
         with probe(e, "bench_plant") as (node, ex):
-            answers = plant(node, ex, begin + 2 * args.rounds * args.seconds + 0.3)
+            answers = plant(node, ex, begin + 3 * args.rounds * args.seconds + 0.3)
         verdicts = json.loads(sw.communicate(timeout=60)[0])
     finally:
         if sw.poll() is None:
             sw.kill()
         terminate(procs)
-    quiet, busy = windows(answers, quiet_marks), windows(answers, [t for t, _ in verdicts])
-    for name, wins in (("quiet windows", quiet), ("switch windows", busy)):
+    quiet = windows(answers, quiet_marks)
+    busy = windows(answers, [t for t, _, to in verdicts if to == "controller"])
+    other = windows(answers, [t for t, _, to in verdicts if to == "other"])
+    for name, wins in (("quiet windows", quiet), ("switch windows", busy),
+                       ("other node's windows", other)):
         longest = np.array([w[0] for w in wins]) * 1e3
         missed = np.array([w[1] for w in wins])
         print(f"{name} ({len(wins)}): longest answer median {np.median(longest):.2f} ms, "
               f"p90 {np.percentile(longest, 90):.2f} ms, max {longest.max():.2f} ms; missed "
               f"periods per window mean {missed.mean():.2f}, max {missed.max()}")
-    took = [b - a for a, b in verdicts]
-    print(f"switch verdicts (request -> answer, another process): median "
-          f"{np.median(took) * 1e3:.1f} ms, max {max(took) * 1e3:.1f} ms")
-    extra = np.mean([w[1] for w in busy]) - np.mean([w[1] for w in quiet])
-    print(f"extra missed periods per switch: {extra:.2f}")
+    for to in ("controller", "other"):
+        took = [b - a for a, b, t in verdicts if t == to]
+        print(f"verdicts of the {to} (request -> answer, another process): median "
+              f"{np.median(took) * 1e3:.1f} ms, max {max(took) * 1e3:.1f} ms")
+    q = np.mean([w[1] for w in quiet])
+    extra, extra_other = (np.mean([w[1] for w in busy]) - q, np.mean([w[1] for w in other]) - q)
+    print(f"extra missed periods per switch: {extra:.2f}; per request to the other node: "
+          f"{extra_other:.2f}; the switch beyond that: {extra - extra_other:.2f}")
 
 
 #: s from the start to the first phase: discovery and the plant's warm-up
 START = 5.0
 
 
-def switcher(times: list[float]) -> None:
+def switcher(times: list[float], other_times: list[float]) -> None:
     """The switches, from a process of their own (as ``ros2 param set`` is): a request at each
-    wall-clock time, waiting for its answer; prints [[sent, answered], ...] as JSON."""
+    wall-clock time, to the controller at ``times`` and to bench_other at ``other_times``,
+    waiting for its answer; prints [[sent, answered, "controller" or "other"], ...] as JSON."""
     import rclpy
 
     rclpy.init()
     node = rclpy.create_node("bench_switcher")
-    client = node.create_client(SetParameters, "/motion_controller/set_parameters")
-    client.wait_for_service(timeout_sec=30)
+    clients = {to: node.create_client(SetParameters, f"/{name}/set_parameters")
+               for to, name in (("controller", "motion_controller"), ("other", "bench_other"))}
+    for c in clients.values():
+        c.wait_for_service(timeout_sec=30)
     out = []
-    for k, t in enumerate(times):
+    plan = sorted([(t, "controller") for t in times] + [(t, "other") for t in other_times])
+    for k, (t, to) in enumerate(plan):
         time.sleep(max(0.0, t - time.time()))
         sent = time.time()
-        fut = client.call_async(request(LAWS[k % len(LAWS)]))
+        fut = clients[to].call_async(request(LAWS[k % len(LAWS)]))
         rclpy.spin_until_future_complete(node, fut, timeout_sec=10)
-        out.append([sent, time.time()])
+        out.append([sent, time.time(), to])
     print(json.dumps(out))
     node.destroy_node()
     rclpy.shutdown()
+
+
+def other_node() -> None:
+    """bench_other: a node with a ``controller`` parameter and nothing else, until stopped."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    rclpy.init()
+    node = rclpy.create_node("bench_other")
+    node.declare_parameter("controller", "inverse_dynamics")
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
 
 
 def plant(node, ex, until: float) -> list[tuple[float, float]]:

@@ -219,7 +219,8 @@ def _bound_steps(stable: Callable[[float], bool], value: float, slices: _Slices
     return lo
 
 
-#: halvings of a bound's bracket (at most 3.3× wide): 2⁻²⁴ of it, far below the 3 digits shown
+#: halvings of a bound's bracket (at most 10× wide): 2⁻²⁴ of it (~5e-7 of the bound), far
+#: below the 3 digits shown
 BISECTIONS = 24
 
 

@@ -65,7 +65,7 @@ class SimNode(Node):
         self.create_timer(1.0, lambda: self.deferred.due(self._publish_diagnostics),
                           clock=steady)
         self._log.info(f"{what}: {w.n} joints {w.joint_names}, {self.mode}, "
-                               f"dt = {values['time_step']} s")
+                       f"dt = {values['time_step']} s")
         apply_scheduling(values["realtime_priority"], values["cpu_affinity"], self._log)
         self.core.start()
 

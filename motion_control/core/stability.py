@@ -198,20 +198,28 @@ def _one_dof_stable(loop: LoopModel, coord: int, gains: dict[str, float], h: flo
 
 def _bound_steps(stable: Callable[[float], bool], value: float, slices: _Slices
                  ) -> Generator[None, None, float | None]:
-    """The largest x ≤ value with stable(x), searched on a grid then bisected (the stable set
-    may be a window: an undamped loop with a delay is unstable)."""
-    grid = [value * f for f in (0.9, 0.7, 0.5, 0.3, 0.1, 0.03, 0.01, 1e-3, 1e-4, 0.0)]
-    below = None
+    """The largest x ≤ value with stable(x) (the stable set may be a window: an undamped loop
+    with a delay is unstable)."""
+    return (yield from _largest_stable_steps(
+        stable, [value * f for f in (0.9, 0.7, 0.5, 0.3, 0.1, 0.03, 0.01, 1e-3, 1e-4, 0.0)],
+        value, slices))
+
+
+def _largest_stable_steps(stable: Callable[[float], bool], grid: Sequence[float], top: float,
+                          slices: _Slices) -> Generator[None, None, float | None]:
+    """The largest x ≤ top with stable(x): the first stable point of ``grid`` (descending,
+    below ``top``), bisected towards the grid point before it (``top`` for the first); None
+    when no grid point is stable."""
+    above = top
     for x in grid:
         ok = stable(x)
         yield from slices.pause()
         if ok:
-            below = x
             break
-    if below is None:
+        above = x
+    else:
         return None
-    i = grid.index(below)
-    lo, hi = below, (grid[i - 1] if i else value)
+    lo, hi = x, above
     for _ in range(BISECTIONS):
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if stable(mid) else (lo, mid)
@@ -282,21 +290,8 @@ def _joint_scale_steps(loop: LoopModel, h: float, margin: float, coord: int, sli
             v[coord] *= f
         return worst(LoopModel(loop.coords, g, loop.matrices), h, margin)[0] <= MARGINAL
 
-    below = None
-    for f in (10.0**-k for k in range(1, 8)):
-        ok = stable(f)
-        yield from slices.pause()
-        if ok:
-            below = f
-            break
-    if below is None:
-        return None
-    lo, hi = below, below * 10
-    for _ in range(BISECTIONS):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if stable(mid) else (lo, mid)
-        yield from slices.pause()
-    return lo
+    return (yield from _largest_stable_steps(stable, [10.0**-k for k in range(1, 8)], 1.0,
+                                             slices))
 
 
 # ----------------------------------------------------------------- each law's linearised loop

@@ -26,7 +26,6 @@ class NodeLog:
     """``logger`` (a node's ``get_logger()``) with ``debug`` … ``fatal`` at rcutils' cost."""
 
     def __init__(self, logger) -> None:
-        self.logger = logger
         self.name: str = logger.name
 
     def __repr__(self) -> str:

@@ -229,12 +229,15 @@ def test_replay_alone_says_it_had_no_subscriber_and_a_ctrl_c_ends_its_wait(tmp_p
     try:
         watcher.wait_for(lambda: watcher.node.count_publishers("/joint_states") > 0, 30,
                          "the replay's publisher")
+        time.sleep(0.5)  # into the wait that follows
+        t0 = time.monotonic()
+        p.send_signal(signal.SIGINT)
+        out, err = p.communicate(timeout=30)
     finally:
         watcher.close()
-    time.sleep(0.5)  # into the wait that follows
-    t0 = time.monotonic()
-    p.send_signal(signal.SIGINT)
-    out, err = p.communicate(timeout=30)
+        if p.poll() is None:  # a failed wait above: no replay left behind
+            p.kill()
+            p.communicate(timeout=10)
     assert p.returncode == 0 and time.monotonic() - t0 < 10, (p.returncode, err)
     assert err == "" and "published" not in out, (out, err)
 

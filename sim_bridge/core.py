@@ -110,7 +110,7 @@ class SimCore:
         # attached before the run starts, as a paused simulator would wait)
         self.wait_for_subscribers = int(v["wait_for_subscribers"])
         self._offer, self._subscribers = offer, subscribers
-        self.last_command: np.ndarray | None = None
+        self.last_command: list[float] | None = None  # as World.check_command returns it
         self._last_cmd_wall = -np.inf
         self.awaiting_since: float | None = None
         self._timed_out = False
@@ -222,7 +222,7 @@ class SimCore:
             if not self._timed_out:
                 self._timed_out = True
                 self.log.warning(f"no command for {self.command_timeout} s: zero torque")
-            self.world.step_checked(np.zeros(self.world.n))
+            self.world.step_checked([0.0] * self.world.n)
         self._offer(False)
 
     def diagnostics(self) -> dict[str, str]:

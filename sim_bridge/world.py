@@ -8,6 +8,7 @@ noise are then added explicitly, only when asked for, and are known.
 
 from __future__ import annotations
 
+import array
 import contextlib
 import math
 import os
@@ -184,13 +185,14 @@ class World:
         else:
             self.effort_limit = _per_joint("effort_limit", cfg.effort_limit, n)
         self._limited = bool(np.isfinite(self.effort_limit).any())
+        self._limit = self.effort_limit.tolist()  # step_checked's clamp, on plain floats
         self._friction = bool(self.viscous.any() or self.coulomb.any())
         self._disturbed = bool(self.disturbance.any())
         self._dt_ns = int(round(cfg.time_step * 1e9))
         self.rng = np.random.default_rng(cfg.seed)
         self.time = 0.0
         self.steps = 0
-        self.applied = np.zeros(n)
+        self.applied = [0.0] * n  # τ_applied: the clamped command of the last step (n,)
         q0 = cfg.initial_positions if len(cfg.initial_positions) else np.zeros(n)
         self.reset(_per_joint("initial_positions", q0, n))
 
@@ -212,7 +214,7 @@ class World:
             q = q + self.rng.normal(0.0, self.config.position_noise, self.n)
         if self.config.velocity_noise:
             v = v + self.rng.normal(0.0, self.config.velocity_noise, self.n)
-        return q, v, self.applied.copy()
+        return q, v, np.array(self.applied)
 
     @property
     def time_ns(self) -> int:
@@ -225,19 +227,26 @@ class World:
             q, v, tau = self.state()
             return q.tolist(), v.tolist(), tau.tolist()
         states = p.getJointStates(self.body, self.indices, physicsClientId=self.client)
-        return [s[0] for s in states], [s[1] for s in states], self.applied.tolist()
+        return [s[0] for s in states], [s[1] for s in states], list(self.applied)
 
-    def check_command(self, tau: Sequence[float]) -> np.ndarray:
-        """The command as an (n,) array, or CommandError naming what is wrong."""
-        arr = np.asarray(tau, dtype=float).reshape(-1)
-        if arr.size != self.n:
-            raise CommandError(f"command has {arr.size} values; expected {self.n} "
+    def check_command(self, tau: Sequence[float]) -> list[float]:
+        """The command as n plain floats, or CommandError naming what is wrong.
+
+        A message's float64[] (an array('d')) is read without NumPy: at 1 kHz, in the loop,
+        NumPy's conversions took 9 µs of the sim's command callback (1.8 µs warm), the
+        callback the answer's latency waits on in one process."""
+        if isinstance(tau, array.array):
+            values = tau.tolist()
+        else:
+            values = np.asarray(tau, dtype=float).reshape(-1).tolist()
+        if len(values) != self.n:
+            raise CommandError(f"command has {len(values)} values; expected {self.n} "
                                f"(one per joint: {self.joint_names})")
-        if not math.isfinite(sum(arr.tolist())):  # NaN/inf propagate into the sum
-            bad = np.flatnonzero(~np.isfinite(arr))
-            where = f"at index {int(bad[0])}" if bad.size else "(values overflow)"
+        if not math.isfinite(sum(values)):  # NaN/inf propagate into the sum
+            bad = [i for i, x in enumerate(values) if not math.isfinite(x)]
+            where = f"at index {bad[0]}" if bad else "(values overflow)"
             raise CommandError(f"command has a non-finite value {where}; not applied")
-        return arr
+        return values
 
     def step(self, tau: Sequence[float]) -> None:
         """Apply τ for one time step: saturate, add disturbance and friction, integrate.
@@ -246,17 +255,21 @@ class World:
         """
         self.step_checked(self.check_command(tau))
 
-    def step_checked(self, tau: np.ndarray) -> None:
-        """``step`` for a command that ``check_command`` already returned."""
+    def step_checked(self, tau: list[float]) -> None:
+        """``step`` for a command that ``check_command`` already returned (n floats)."""
         actuator = tau
         if self._limited:
-            actuator = np.minimum(np.maximum(tau, -self.effort_limit), self.effort_limit)
-        total = actuator + self.disturbance if self._disturbed else actuator
-        if self._friction:
-            _, v = self.true_state()
-            total = total - self.viscous * v - self.coulomb * np.sign(v)
+            actuator = [u if t > u else -u if t < -u else t
+                        for t, u in zip(tau, self._limit, strict=True)]
+        total = actuator
+        if self._disturbed or self._friction:
+            total = np.array(actuator) + self.disturbance
+            if self._friction:
+                _, v = self.true_state()
+                total = total - self.viscous * v - self.coulomb * np.sign(v)
+            total = total.tolist()
         p.setJointMotorControlArray(self.body, self.indices, p.TORQUE_CONTROL,
-                                    forces=total.tolist(), physicsClientId=self.client)
+                                    forces=total, physicsClientId=self.client)
         p.stepSimulation(physicsClientId=self.client)
         self.applied = actuator
         self.steps += 1

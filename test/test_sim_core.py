@@ -3,6 +3,8 @@ which URDF the parameters load (the process tests keep the DDS side)."""
 
 from __future__ import annotations
 
+import array
+
 import numpy as np
 import pytest
 
@@ -127,6 +129,20 @@ def test_a_bad_command_is_rejected_and_never_applied(node, data):
                for lv, m in node.log.lines)
 
 
+@pytest.mark.parametrize("data, words", [
+    (array.array("d", [0.0] * 6), "command has 6 values; expected 7"),
+    (array.array("d", [0.0, 1.0, float("inf"), 0.0, 0.0, 0.0, 0.0]),
+     "non-finite value at index 2"),
+    ([1e308] * 7, "non-finite value (values overflow)"),
+    (np.full((7, 1), np.nan), "non-finite value at index 0"),
+])
+def test_a_bad_command_is_named_in_the_warning(node, data, words):
+    node.core.start()
+    node.core.on_command("", data)
+    assert node.world.steps == 0 and node.core.rejected == 1
+    assert any(lv == "warning" and words in m for lv, m in node.log.lines), node.log.lines
+
+
 def test_wait_for_subscribers_holds_the_first_step_until_enough_readers():
     n = Node(wait_for_subscribers=2)
     try:
@@ -151,11 +167,31 @@ def test_realtime_holds_the_last_command_then_zero_torque_after_command_timeout(
         np.testing.assert_allclose(q_brake, Q0, atol=1e-9)
         n.core.on_command("", [1.0] * 7)
         n.core.tick_realtime()
-        assert n.world.applied.tolist() == [1.0] * 7
+        assert n.world.applied == [1.0] * 7
         n.t += n.core.command_timeout + 0.01
         n.core.tick_realtime()
-        assert n.world.applied.tolist() == [0.0] * 7
+        assert n.world.applied == [0.0] * 7
         assert ("warning", "no command for 0.1 s: zero torque") in n.log.lines
+    finally:
+        n.close()
+
+
+def test_the_actuators_saturate_at_the_urdf_limits_and_a_message_array_is_a_command():
+    """τ_applied = clamp(τ, ±τ_max) per joint, τ_max from the URDF (the iiwa's: 300 N·m each),
+    for a command given as a Float64MultiArray's array('d'), a list or an array alike."""
+    import array
+
+    n = Node(mode="realtime")
+    try:
+        limit = n.world.effort_limit
+        assert limit.tolist() == [300.0] * 7
+        rng = np.random.default_rng(3)
+        for _ in range(20):
+            tau = rng.uniform(-600.0, 600.0, 7)
+            for given in (array.array("d", tau.tolist()), tau.tolist(), tau):
+                n.world.step_checked(n.world.check_command(given))
+                np.testing.assert_array_equal(n.world.applied, np.clip(tau, -limit, limit))
+        assert n.world.check_command(np.ones((1, 7))) == [1.0] * 7  # any shape of 7 values
     finally:
         n.close()
 

@@ -12,6 +12,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.time import Time
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -34,9 +35,11 @@ class SimNode(Node):
         self.world, what, self._tmp = load_world(values, self._log)
         w = self.world
         self.publish_clock = values["publish_clock"]
+        if self.publish_clock:
+            self._drop_own_clock_reader()
         self.clock_every = int(values["clock_every"])
         self._state = JointState(name=w.joint_names + list(w.held))
-        self._clock = ClockMsg()
+        self._clock_msg = ClockMsg()
         self._held_q = list(w.held.values())
         self._zeros_held = [0.0] * len(w.held)
         self._state_pub = self.create_publisher(JointState, "joint_states", 10)  # ns-relative
@@ -113,14 +116,28 @@ class SimNode(Node):
         self._state_pub.publish(msg)  # first: the controller is waiting for it
         self.core.offered(reoffer)
         if self.publish_clock and not reoffer and self.world.steps % self.clock_every == 0:
-            clock = self._clock.clock
+            clock = self._clock_msg.clock
             clock.sec, clock.nanosec = stamp.sec, stamp.nanosec
             # after the answer: in one process it would delay the controller's callback, and
             # every use_sim_time node's clock callback with it
             self.deferred.due(self._publish_clock)
 
+    def _drop_own_clock_reader(self) -> None:
+        """With use_sim_time, rclpy's TimeSource subscribes this node to /clock, which this
+        node publishes: its clock is set where /clock is published instead (_publish_clock), in
+        step with the world and without the reader (in one process each /clock cost ~45 µs of
+        callback for this reader, every clock_every steps)."""
+        for sub in list(self.subscriptions):
+            if sub.topic_name == "/clock":
+                self.destroy_subscription(sub)
+
     def _publish_clock(self) -> None:
-        self._clock_pub.publish(self._clock)
+        self._clock_pub.publish(self._clock_msg)
+        clock = self.get_clock()
+        if clock.ros_time_is_active:  # use_sim_time: this node's clock is the world's
+            c = self._clock_msg.clock
+            clock.set_ros_time_override(
+                Time(seconds=c.sec, nanoseconds=c.nanosec, clock_type=ClockType.ROS_TIME))
 
     def _on_command(self, msg: Float64MultiArray) -> None:
         self.core.on_command(msg.layout.dim[0].label if msg.layout.dim else "", msg.data)

@@ -103,6 +103,43 @@ def test_the_realtime_sim_steps_on_the_spinning_thread_at_its_deadlines():
         rclpy.try_shutdown(context=ctx)
 
 
+def test_with_use_sim_time_the_sim_keeps_the_worlds_time_without_reading_its_own_clock():
+    """The sim publishes /clock; with use_sim_time (the params files set it for every node) its
+    own clock is the world's, set where /clock is published, not through a reader of its own
+    /clock (each such message cost ~45 µs of callback in one process). A probe still reads
+    /clock, and use_sim_time stays what the user set."""
+    from sim_bridge.node import SimNode
+
+    ctx = _context("-p", "mode:=realtime", "-p", "robot:=iiwa", "-p", "use_sim_time:=true")
+    sim = SimNode(context=ctx)
+    probe = rclpy.create_node("probe", context=ctx)
+    clocks: list[int] = []
+    probe.create_subscription(ClockMsg, "/clock",
+                              lambda m: clocks.append(m.clock.sec * 10**9 + m.clock.nanosec), 100)
+    ex = make_executor("events", ctx)
+    ex.add_node(sim)
+    ex.add_node(probe)
+    try:
+        assert sim.get_parameter("use_sim_time").value is True
+        assert not [s for s in sim.subscriptions if s.topic_name == "/clock"]
+        t0 = time.perf_counter()
+        while time.perf_counter() - t0 < 0.5:
+            spin_once_paced(ex, sim)
+        ns = sim.get_clock().now().nanoseconds
+        # the last /clock published: a multiple of clock_every = 10 steps, at most 10 steps old
+        assert ns % 10_000_000 == 0 and 0 < sim.world.time_ns - ns < 10_000_000 + 1, (
+            ns, sim.world.time_ns)
+        end = time.monotonic() + 2.0
+        while (not clocks or clocks[-1] < ns) and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+        assert clocks and clocks[-1] == ns  # what the probe read is the sim's own time
+    finally:
+        ex.shutdown(timeout_sec=1.0)
+        probe.destroy_node()
+        sim.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
 class _AlwaysLate:
     """A paced node that is always behind: its deadline is always past."""
 

@@ -176,11 +176,32 @@ def spin_once_paced(executor, paced: Node | None = None) -> None:
     if delay > 0:
         executor.spin_once(timeout_sec=min(delay, SPIN_TIMEOUT))
     else:
-        # late: first whatever callback is ready (without waiting), then the step. Stepping
+        # due: first whatever callback is ready (without waiting), then the step. Stepping
         # alone while behind starved the callbacks: a sim that stayed late on a loaded machine
-        # took no command for 0.1 s and zeroed the torque with its controller alive.
+        # took no command for 0.1 s and zeroed the torque with its controller alive. On time
+        # too: an answer already in the queue is taken before the step (stepping at once, only
+        # a loop a period behind serving first, missed more periods in one process: 0.92-3.84 %
+        # against 0.23-1.01 % in 4 interleaved runs of 8 s).
         executor.spin_once(timeout_sec=0.0)
         paced.on_deadline()
+
+
+#: prctl(2) option: the calling thread's timer slack (ns)
+PR_SET_TIMERSLACK = 29
+
+
+def set_timer_slack(ns: int = 1) -> bool:
+    """This thread's timer slack to ``ns`` (Linux: prctl PR_SET_TIMERSLACK, no privilege
+    needed): how late the kernel may end the thread's timed waits to group wake-ups, 50 µs by
+    default. With it a loop waiting for 1 kHz deadlines woke ~60 µs late (measured: an
+    EventsExecutor's spin_once(1e-4) took 177 µs, time.sleep(1e-4) 163 µs; 129 and 107 µs at
+    1 ns). A SCHED_FIFO thread has none anyway. False where the system refuses it."""
+    try:
+        import ctypes
+
+        return ctypes.CDLL(None, use_errno=True).prctl(PR_SET_TIMERSLACK, int(ns), 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
 
 
 def apply_scheduling(priority: int, cpu: int, log) -> list[str]:
@@ -261,9 +282,9 @@ def run(factories: Sequence[Callable[[], Node]], args: Sequence[str] | None = No
     SIGTERM (then stop the executor, the nodes and rclpy, in that order: exit code 0).
 
     A node with ``next_deadline()`` returning a time.perf_counter() value (the realtime sim)
-    has ``on_deadline()`` called when it is due, on the spinning thread, callbacks being
-    served until then. A node's ``deferred`` (DeferredWork) is done between turns, in the
-    slack of a period."""
+    has ``on_deadline()`` called when it is due, on the spinning thread (its timer slack set
+    to 1 ns: set_timer_slack), callbacks being served until then. A node's ``deferred``
+    (DeferredWork) is done between turns, in the slack of a period."""
     rclpy.init(args=list(sys.argv if args is None else args),
                signal_handler_options=SignalHandlerOptions.NO)
     nodes: list[Node] = []
@@ -282,6 +303,8 @@ def run(factories: Sequence[Callable[[], Node]], args: Sequence[str] | None = No
             paced = next((n for n in nodes if getattr(n, "next_deadline", lambda: None)()
                           is not None), None)
             works = attach_deferred(nodes)
+            if paced is not None:  # this thread waits for the deadlines: wake on time
+                set_timer_slack(1)
             while rclpy.ok() and not stop.requested:
                 try:
                     spin_once_paced(ex, paced)

@@ -38,7 +38,6 @@ from motion_control.ros.messages import (
     digest,
     pose_to_se3,
     se3_to_pose,
-    stamp_to_ns,
     stamp_to_sec,
     task_points,
     trajectory_points,
@@ -211,18 +210,19 @@ class ControllerNode(Node):
     def _on_state(self, msg: JointState) -> None:
         t0 = time.perf_counter()
         stamp = msg.header.stamp
-        command = self.core.on_state(msg.name, msg.position, msg.velocity, stamp_to_sec(stamp))
+        sec, nanosec = stamp.sec, stamp.nanosec  # stamp_to_sec and stamp_to_ns, inlined
+        core = self.core
+        command = core.on_state(msg.name, msg.position, msg.velocity, sec + nanosec * 1e-9)
         if command is None:
             return
-        if self.core.resend:  # the same answer again: it names that state
+        if core.resend:  # the same answer again: it names that state
             self._cmd_pub.publish(self._cmd)
             return
         self._cmd.data = command.tolist()
-        self._answer.label = f"{ANSWER_LABEL}{stamp_to_ns(stamp)}"
+        self._answer.label = f"{ANSWER_LABEL}{sec * 1_000_000_000 + nanosec}"
         t_pub = time.perf_counter()
         self._cmd_pub.publish(self._cmd)
         self._t_answered = time.perf_counter()
-        core = self.core
         core.timing.add(t0, t_pub, self._t_answered)
         if core.monitor:
             # what this command was computed from, kept now: the publish comes later, and a

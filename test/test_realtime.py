@@ -10,6 +10,7 @@ import sys
 import threading
 import time
 from contextlib import contextmanager
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -243,6 +244,37 @@ def _may_use_fifo() -> bool:
     except OSError:
         return False
     return out.returncode == 0
+
+
+def _timer_slack_ns(pid: int) -> int | None:
+    """The main thread's timer slack (ns) from /proc, or None where it cannot be read."""
+    try:
+        return int(Path(f"/proc/{pid}/timerslack_ns").read_text())
+    except (OSError, ValueError):
+        return None
+
+
+@pytest.mark.skipif(_timer_slack_ns(os.getpid()) is None, reason="no /proc/PID/timerslack_ns")
+@pytest.mark.parametrize("mode, slack", [("realtime", 1), ("lockstep", None)])
+def test_the_realtime_sims_waiting_thread_has_a_1_ns_timer_slack(mode, slack, tmp_path):
+    """The thread waiting for a realtime sim's deadlines wakes on time: its timer slack is 1 ns
+    (50 µs, the kernel's default, made each wake-up ~60 µs late). A lockstep sim, which waits
+    only for commands, keeps the default it started with."""
+    default = _timer_slack_ns(os.getpid())
+    p = Proc("sim", ["--ros-args", "--params-file", str(IIWA), "-p", f"mode:={mode}"],
+             fresh_domain(), tmp_path)
+    try:
+        end = time.monotonic() + 30
+        while "dt = " not in p.output() and p.alive() and time.monotonic() < end:
+            time.sleep(0.1)
+        assert "dt = " in p.output(), p.output()
+        expected = default if slack is None else slack
+        end = time.monotonic() + 10  # set when the spin loop starts, right after the log line
+        while _timer_slack_ns(p.popen.pid) != expected and time.monotonic() < end:
+            time.sleep(0.05)
+        assert _timer_slack_ns(p.popen.pid) == expected
+    finally:
+        assert p.stop() == 0
 
 
 @pytest.mark.skipif(not _may_use_fifo(), reason="this machine refuses SCHED_FIFO to tests")

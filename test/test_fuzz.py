@@ -19,6 +19,7 @@ from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import PoseStamped, Transform, Twist
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
+from rclpy.duration import Duration as RclDuration
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import (
@@ -147,6 +148,15 @@ class FuzzSystem(System):
             self.pubs[kind].publish(msg)
             self.probe.executor.spin_once(timeout_sec=0.001)
 
+    def settle(self, timeout: float = 10.0) -> None:
+        """Until every reader has acknowledged every fuzzed message. Right after a fuzz the
+        writers still had unacknowledged samples for 1.8-2.9 s (4 runs): a sample lost on the
+        way is sent again only after the writer's next heartbeat, so a forged command could
+        step the lockstep sim, a 300 N·m kick, while the valid motion after the fuzz runs."""
+        for kind, pub in self.pubs.items():
+            assert pub.wait_for_all_acked(RclDuration(seconds=timeout)), (
+                f"the fuzzed {kind} messages were not all delivered within {timeout} s")
+
     def check(self) -> None:
         assert all(p.alive() for p in self.procs), [p.output()[-2000:] for p in self.procs]
         assert self.non_finite_commands == 0
@@ -209,12 +219,15 @@ def test_fuzzed_input_under_a_joint_law_never_brings_a_node_down(fuzz, batch):
 
 
 def test_after_the_joint_fuzz_a_valid_trajectory_is_followed(fuzz):
+    fuzz.settle()  # no fuzzed message still on its way
     fuzz.probe.spin_for(0.5)  # stale after a forged future stamp? the watchdog re-takes states
     fuzz.probe.wait_for(lambda: fuzz.latest_diag().get("watchdog") == "ok", 10, "watchdog ok")
     goal = Q0 + np.array([0.2, 0.1, -0.2, 0.2, 0.1, -0.1, 0.2])
     t = fuzz.send([goal], [1.0])
     fuzz.wait_sim_time(t + 1.8)
-    np.testing.assert_allclose(fuzz.q(), goal, atol=2e-3)
+    np.testing.assert_allclose(fuzz.q(), goal, atol=2e-3, err_msg=(
+        f"sent at sim time {t:.3f} s, now {fuzz.sim_time():.3f} s; diagnostics "
+        f"{fuzz.latest_diag()}; controller log tail: {fuzz.procs[1].output()[-3000:]}"))
     fuzz.check()
     out = fuzz.procs[1].output()
     assert int(fuzz.latest_diag()["trajectories"]) > 1  # the interleaved valid ones were taken
@@ -234,6 +247,7 @@ def test_fuzzed_input_under_a_task_law_never_brings_a_node_down(fuzz, batch):
 
 
 def test_after_the_task_fuzz_a_valid_target_pose_is_followed(fuzz):
+    fuzz.settle()  # no fuzzed message still on its way
     fuzz.probe.spin_for(0.5)
     fuzz.probe.wait_for(lambda: fuzz.latest_diag().get("watchdog") == "ok", 10, "watchdog ok")
     # forged states may have flung the arm anywhere (against a joint limit): back to Q0 under

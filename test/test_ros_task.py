@@ -115,14 +115,23 @@ def test_target_pose_and_task_trajectory_are_followed(task_system):
                     > 1e-6, "task trajectory")
     t = s.sim_time()
     s.wait_sim_time(t + 2.5)
+    # the probe's task samples come on their own reader: on a loaded machine they arrived up
+    # to a second of sim time behind its states (the last tenths of the move missing when only
+    # the states were waited for, 2 of 6 runs beside two CPU burners)
+    s.probe.wait_for(lambda: any(stamp(e) >= t + 2.0 for e in s.task_errors[-50:]), 20,
+                     "the task samples of the whole move")
     moving = [e for e in s.task_errors if t < stamp(e) < t + 2.0]
-    # monitor_every = 1, but a sample the loop had no slack for is dropped by design (alone
-    # 780-1,670 of the 2,000 came through; 284 once in a full suite, and once 1,002 with none
-    # in 0.4-0.6 s, with the probe's depth at 100): what the check below needs is samples all
-    # along the move: in 8 of its 10 tenths at least
+    # monitor_every = 1, but a sample the loop had no slack for is dropped by design, and a
+    # probe short of CPU loses some (alone 780-1,670 of the 2,000 came through): what the
+    # check below needs is samples all along the move, in 8 of its 10 tenths at least
     bins = {int((stamp(e) - t) / 0.2) for e in moving}
     gap = float(np.max(np.diff(sorted(stamp(e) for e in moving)))) if len(moving) > 1 else 2.0
-    assert len(moving) > 50 and len(bins) >= 8, (len(moving), sorted(bins), gap)
+    d = s.latest_diag()
+    assert len(moving) > 50 and len(bins) >= 8, (
+        f"{len(moving)} moving samples in tenths {sorted(bins)}, longest gap {gap:.3f} s; the "
+        f"probe got {len([e for e in s.states if t < stamp(e) < t + 2.0])} states of the move; "
+        f"the controller: deferred_dropped {d.get('deferred_dropped')}, deferred_starved "
+        f"{d.get('deferred_starved')}")
     # measured 0.06 mm; a dropped feedforward gives 6.7 mm
     assert max(np.abs(e.position[:3]).max() for e in moving) < 1e-3
     assert np.linalg.norm(s.pose()[:3, 3] - T0[:3, 3]) < 1e-4

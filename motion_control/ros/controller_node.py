@@ -330,6 +330,10 @@ class ControllerNode(Node):
     def diagnostics(self) -> DiagnosticStatus:
         """The control loop's health as one DiagnosticStatus (refilled by the next call)."""
         level, message, values = self.core.diagnostics()
+        # monitor samples, feedback and the like not sent for want of slack (a newer one went
+        # instead), and jobs done without it after waiting STARVED s (DeferredWork)
+        values["deferred_dropped"] = str(self.deferred.dropped)
+        values["deferred_starved"] = str(self.deferred.starved)
         return self._diag.fill(bytes([level]), message, values)
 
     def _publish_diagnostics(self) -> None:

@@ -421,6 +421,40 @@ def test_a_burst_of_preempted_runs_does_not_keep_a_job_out_of_the_slack():
     assert w.run_one(1.01 * (1e-4 + IDLE_MARGIN))  # 0.2 ms of slack: it fits again
 
 
+def test_against_a_lockstep_plant_monitoring_never_waits_for_slack():
+    """The controller does its deferred work (here ~/error) within 0.2 ms of a command, when
+    no state can be on its way yet; once the plant has shown it is lockstep (a re-offered
+    state: it waits for our answers) at any time after it. A controller preempted after each
+    publish otherwise dropped 1,066 of a lockstep run's ~8,000 monitor samples."""
+    with _controller_and_probe() as (node, probe, wait):
+        node.deferred.attached = True
+        errs = []
+        probe.create_subscription(JointState, "/motion_controller/error",
+                                  lambda m: errs.append(m.header.stamp.nanosec), 100)
+        pub = probe.create_publisher(JointState, "/joint_states", 100)
+        wait(lambda: pub.get_subscription_count() > 0)
+        msg = JointState(name=JOINTS, position=list(BUILTIN_ROBOTS["iiwa"].home),
+                         velocity=[0.0] * 7)
+
+        def state(k: int) -> bool:
+            """State k answered, then 1 ms late: did the monitor job run?"""
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(k * 1_000_000, 10**9)
+            before = node.core.stats["states"] + node.core.stats["reoffers"]
+            pub.publish(msg)
+            wait(lambda: node.core.stats["states"] + node.core.stats["reoffers"] > before)
+            time.sleep(0.001)  # the loop thread was away (preempted) for 1 ms
+            return node.deferred.run_one(node.slack())
+
+        ran = [state(k) for k in range(1, 31)]  # every 10th command is monitored
+        assert not node.core.lockstep and not any(ran)  # no slack: pending (dropped if newer)
+        state(30)  # the same stamp again: a lockstep sim re-offering its state
+        assert node.core.lockstep
+        ran = [state(k) for k in range(31, 61)]
+        assert sum(ran) >= 3  # the pending one, then every monitored command's
+        wait(lambda: len(errs) >= 3)
+        assert len(errs) >= 3
+
+
 def test_a_monitor_topic_no_one_reads_is_not_written():
     """With a reader on ~/error only, ~/error carries every tenth command while ~/reference
     and ~/controller_state are never written (their publish is never called); once a reader

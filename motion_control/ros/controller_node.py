@@ -239,8 +239,13 @@ class ControllerNode(Node):
             self.deferred.due(self._advance)
 
     def slack(self) -> float:
-        """s left for deferred work: inf right after a command went out (JUST_ANSWERED), else
-        0 (a state may be on its way)."""
+        """s left for deferred work: inf right after a command went out (JUST_ANSWERED) or
+        whenever the plant is lockstep (it waits for our answers: no state can be late), else
+        0 (a state may be on its way). With the 0.2 ms rule alone a controller preempted after
+        each publish (a loaded machine: the sim it woke took the CPU) dropped 1,066 monitor
+        samples of a lockstep run's ~8,000, and 0.6 s of a move had none."""
+        if self.core.lockstep:
+            return math.inf
         return math.inf if time.perf_counter() - self._t_answered < JUST_ANSWERED else 0.0
 
     def _publish_monitor(self) -> None:

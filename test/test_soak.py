@@ -34,7 +34,15 @@ def test_short_soak_keeps_memory_flat_and_every_law_bounded(tmp_path, seconds, r
     assert result.alive
     assert result.switches >= int(seconds // 5) and result.trajectories >= int(seconds) - 1
     assert len(result.max_errors()) >= 2  # more than one law ran
-    assert not result.failures(realtime, timing=False), (result.failures(realtime, timing=False),
-                                           [(w.t, w.rss, w.law, w.max_error, w.missed,
-                                             w.guard_trips)
-                                            for w in result.windows])
+    assert not result.failures(realtime, timing=False), (
+        result.failures(realtime, timing=False),
+        [(w.t, w.rss, w.law, w.max_error, w.missed, w.guard_trips) for w in result.windows],
+        _warnings(tmp_path))
+
+
+def _warnings(log_dir: Path) -> dict[str, list[str]]:
+    """The nodes' WARN and ERROR lines (the last 20 of each log): a failed run's tmp_path is
+    gone once pytest has made three more, and these say what happened (a sim that zeroed
+    the torque after command_timeout, a guard trip, a refused switch)."""
+    return {f.name: [ln for ln in f.read_text(errors="replace").splitlines()
+                     if "WARN" in ln or "ERROR" in ln][-20:] for f in sorted(log_dir.glob("*.log"))}

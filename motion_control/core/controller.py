@@ -201,8 +201,7 @@ class ControllerCore:
         self.stale = False
         self._stale_logged = False
         self._reach: dict[int, tuple[np.ndarray, float]] = {}
-        #: a JointState's names -> the model's joints' indices in it (None: the same order)
-        self._index: dict[tuple[str, ...], np.ndarray | None] = {}
+        self._index: dict[tuple[str, ...], np.ndarray] = {}
         self._t_prev: float | None = None
         self.t_last = 0.0  # the last state's time (s)
         self.q = np.zeros(n)  # the last valid state and what was computed from it (model order)
@@ -389,24 +388,20 @@ class ControllerCore:
         """(q, q̇) in model order from a JointState's names, positions and velocities (any
         order, extra joints ignored); StateError when they do not fit."""
         key = tuple(names)
-        idx = self._index.get(key, False)
-        if idx is False:
+        idx = self._index.get(key)
+        if idx is None:
             missing = [j for j in self.model.joint_names if j not in key]
             if missing:
                 raise StateError(f"/joint_states lacks joints {missing}")
             if len(set(key)) != len(key):
                 raise StateError("/joint_states names a joint twice")
             idx = np.array([key.index(j) for j in self.model.joint_names])
-            if len(idx) == len(key) and (idx == np.arange(len(key))).all():
-                idx = None  # the model's order: copied as they come, no gather
             if len(self._index) > 64:
                 self._index.clear()
             self._index[key] = idx
         if len(position) != len(key) or len(velocity) != len(key):
             raise StateError(f"/joint_states has {len(key)} names, {len(position)} "
                              f"positions, {len(velocity)} velocities; they must agree")
-        if idx is None:
-            return np.array(position, dtype=float), np.array(velocity, dtype=float)
         return (np.asarray(position, dtype=float)[idx], np.asarray(velocity, dtype=float)[idx])
 
     def on_state(self, names: Sequence[str], position, velocity, t: float

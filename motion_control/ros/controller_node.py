@@ -38,6 +38,7 @@ from motion_control.ros.messages import (
     digest,
     pose_to_se3,
     se3_to_pose,
+    stamp_to_ns,
     stamp_to_sec,
     task_points,
     trajectory_points,
@@ -210,16 +211,15 @@ class ControllerNode(Node):
     def _on_state(self, msg: JointState) -> None:
         t0 = time.perf_counter()
         stamp = msg.header.stamp
-        sec, nanosec = stamp.sec, stamp.nanosec  # stamp_to_sec and stamp_to_ns, inlined
         core = self.core
-        command = core.on_state(msg.name, msg.position, msg.velocity, sec + nanosec * 1e-9)
+        command = core.on_state(msg.name, msg.position, msg.velocity, stamp_to_sec(stamp))
         if command is None:
             return
         if core.resend:  # the same answer again: it names that state
             self._cmd_pub.publish(self._cmd)
             return
         self._cmd.data = command.tolist()
-        self._answer.label = f"{ANSWER_LABEL}{sec * 1_000_000_000 + nanosec}"
+        self._answer.label = f"{ANSWER_LABEL}{stamp_to_ns(stamp)}"
         t_pub = time.perf_counter()
         self._cmd_pub.publish(self._cmd)
         self._t_answered = time.perf_counter()

@@ -56,6 +56,8 @@ class Window:
     # task laws: |e_p| at the end of the window (m, settled on the step to a new target)
     missed: int  # the sim's cumulative missed periods (realtime)
     guard_trips: int = 0  # the controller's cumulative divergence-guard trips
+    zero_torque: int = 0  # the sim's cumulative zero-torque spells (no command for
+    # command_timeout: the controller's process stalled, e.g. Fast DDS at start, README)
 
 
 @dataclass
@@ -67,6 +69,7 @@ class Result:
     parameter_ms_max: float = float("nan")  # the longest a law switch held the controller
     steps: int = 0  # states the controller answered
     switch_times: list[float] = field(default_factory=list)  # run time of each law switch
+    at_start: tuple[int, int] = (0, 0)  # (guard trips, zero-torque spells) as the run began
 
     def missed_apart(self) -> tuple[float, float, int]:
         """(missed % of the periods away from the switches, extra missed periods per switch,
@@ -124,18 +127,23 @@ class Result:
             limit = ERROR_LIMIT[w.law in TASK_LAWS]
             if np.isfinite(w.max_error) and w.max_error <= limit:
                 continue
-            if realtime and not timing and self.caught(i):
-                continue  # the machine did not keep up, and the guard held the arm: safe
+            if realtime and not timing and self.excused(i):
+                continue  # the machine did not keep up, and the guard or the sim held: safe
             bad.append(f"{w.law}: tracking error {w.max_error:.3g} > {limit} at t = "
-                       f"{w.t:.0f} s" + (" (the guard did not trip)" if realtime else ""))
+                       f"{w.t:.0f} s" + (" (the guard did not trip and the sim never went to "
+                                         "zero torque)" if realtime else ""))
         return bad
 
-    def caught(self, i: int) -> bool:
-        """The divergence guard tripped between window i − 1 and window i + 2 (the
-        controller's /diagnostics, at 1 Hz, report it up to a second late)."""
-        before = self.windows[max(i - 1, 0)].guard_trips
-        after = self.windows[min(i + 2, len(self.windows) - 1)].guard_trips
-        return after > before
+    def excused(self, i: int) -> bool:
+        """Window i's error came from the machine, not the law, and the system did what it
+        specifies: between window i − 1 and window i + 2 (both nodes' /diagnostics, at 1 Hz,
+        report up to a second late) the divergence guard tripped into its safe hold, or the
+        sim got no command for ``command_timeout`` and applied zero torque (the arm drops
+        for as long as the controller's process is stalled)."""
+        trips, spells = ((self.windows[i - 1].guard_trips, self.windows[i - 1].zero_torque)
+                         if i > 0 else self.at_start)
+        b = self.windows[min(i + 2, len(self.windows) - 1)]
+        return b.guard_trips > trips or b.zero_torque > spells
 
 
 def run(sim_seconds: float, realtime: bool, seed: int = 1, log_dir: Path | None = None,
@@ -180,7 +188,7 @@ def run(sim_seconds: float, realtime: bool, seed: int = 1, log_dir: Path | None 
     # joint error: max over the window; task error: the latest (settled) value. Kept apart:
     # after a switch, queued messages of the other space can still arrive.
     state = {"t": -1.0, "q": Q0.copy(), "joint_err": 0.0, "task_err": 0.0, "missed": 0,
-             "guard_trips": 0}
+             "guard_trips": 0, "zero_torque": 0}
 
     def on_state(m):
         state["t"] = stamp_to_sec(m.header.stamp)
@@ -200,6 +208,7 @@ def run(sim_seconds: float, realtime: bool, seed: int = 1, log_dir: Path | None 
             if "sim_bridge" in st.name:
                 kv = {k.key: k.value for k in st.values}
                 state["missed"] = int(kv.get("missed_periods", state["missed"]))
+                state["zero_torque"] = int(kv.get("zero_torque_spells", state["zero_torque"]))
                 if realtime:  # no 1 kHz /joint_states subscription in realtime
                     state["t"] = float(kv.get("sim_time", state["t"]))
             elif "control loop" in st.name:
@@ -255,6 +264,7 @@ def run(sim_seconds: float, realtime: bool, seed: int = 1, log_dir: Path | None 
             raise RuntimeError("sim and controller did not come up within 60 s")
         ex_time = (lambda: state["t"]) if not realtime else time.monotonic
         start = ex_time()
+        result.at_start = (state["guard_trips"], state["zero_torque"])
         law_i, next_traj, next_switch, next_window = 0, 0.0, 5.0, 0.999
         switch(LAWS[0])
         while ex_time() - start < sim_seconds:
@@ -272,7 +282,7 @@ def run(sim_seconds: float, realtime: bool, seed: int = 1, log_dir: Path | None 
                 result.windows.append(Window(elapsed, (rss_kib(procs[0].pid),
                                                        rss_kib(procs[1].pid)),
                                              law, err, state["missed"],
-                                             state["guard_trips"]))
+                                             state["guard_trips"], state["zero_torque"]))
                 if not quiet and round(next_window) % 30 == 0:
                     w = result.windows[-1]
                     print(f"t={elapsed:6.1f} s  rss sim {w.rss[0]} KiB ctl {w.rss[1]} KiB  "
@@ -328,6 +338,8 @@ def main() -> int:
               f"switches)")
         print(f"  the longest a law switch held the controller's thread: "
               f"{r.parameter_ms_max:.2f} ms")
+        print(f"  the sim went to zero torque {r.windows[-1].zero_torque} times (no command for "
+              f"command_timeout), the guard tripped {r.windows[-1].guard_trips} times")
     for law, e in r.max_errors().items():
         what = "settled error" if law in TASK_LAWS else "max tracking error"
         print(f"  {law:24s} {what} {e:.4g} {'m' if law in TASK_LAWS else 'rad'}")

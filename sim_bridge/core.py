@@ -119,6 +119,8 @@ class SimCore:
         self.late_answers = 0  # lockstep: answers to a state already stepped past, ignored
         self.late_steps = 0  # realtime: periods stepped late, caught up with the held command
         self.missed = 0  # realtime: steps taken before the answer to the previous state came
+        self.zero_torque_spells = 0  # realtime: times no command came for command_timeout
+        self.zero_torque_steps = 0  # realtime: periods stepped on zero torque for that
         self.steps_published = 0
         self._t_state_wall = 0.0
         self._answered = True
@@ -221,7 +223,9 @@ class SimCore:
         else:
             if not self._timed_out:
                 self._timed_out = True
+                self.zero_torque_spells += 1
                 self.log.warning(f"no command for {self.command_timeout} s: zero torque")
+            self.zero_torque_steps += 1
             self.world.step_checked([0.0] * self.world.n)
         self._offer(False)
 
@@ -232,4 +236,6 @@ class SimCore:
                 "steps": str(self.world.steps), "commands_rejected": str(self.rejected),
                 "reoffers": str(self.reoffers), "late_answers": str(self.late_answers),
                 "missed_periods": str(self.missed), "late_steps": str(self.late_steps),
+                "zero_torque_spells": str(self.zero_torque_spells),
+                "zero_torque_steps": str(self.zero_torque_steps),
                 "latency_us_median": f"{median:.1f}", "latency_us_p99": f"{p99:.1f}"}

@@ -175,6 +175,7 @@ class System:
         self.non_finite_commands = 0  # published by the nodes (the probe's own are labelled)
         self.references: list[JointState] = []
         self.diagnostics: list[dict[str, str]] = []
+        self.sim_diagnostics: list[dict[str, str]] = []  # the sim's status values
         self.diagnostic_stamps: list[float] = []  # the controller's clock (sim time) at each
         self.state_sent_ns: list[int] = []  # the sim's publish (source) time of each state
         n.create_subscription(JointState, "/joint_states", self._on_state, 100)
@@ -213,6 +214,8 @@ class System:
             if "motion_controller:" in st.name:
                 self.diagnostics.append({kv.key: kv.value for kv in st.values})
                 self.diagnostic_stamps.append(stamp_to_sec(msg.header.stamp))
+            elif "sim_bridge" in st.name:
+                self.sim_diagnostics.append({kv.key: kv.value for kv in st.values})
 
     def start_sim(self, *args):
         p = Proc("sim", ["--ros-args", "--params-file", str(self.params), *args], self.domain,

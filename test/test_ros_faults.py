@@ -148,6 +148,11 @@ def test_killed_controller_means_zero_torque_and_a_new_one_takes_over_without_a_
     assert all(e == [0.0] * 7 for e in efforts)
     q_fallen = system.q()
     assert np.abs(q_fallen - Q0).max() > 0.05  # no torque: gravity moved it
+    # and /diagnostics counts the spell (the soak tells a stalled controller's drop by it)
+    system.probe.wait_for(lambda: any(d.get("zero_torque_spells") == "1"
+                                      and int(d.get("zero_torque_steps", 0)) > 0
+                                      for d in system.sim_diagnostics), 5,
+                          "the sim's /diagnostics to count one zero-torque spell")
     n_cmd = len(system.commands)
     new = system.start_controller()
     try:

@@ -168,10 +168,19 @@ def test_realtime_holds_the_last_command_then_zero_torque_after_command_timeout(
         n.core.on_command("", [1.0] * 7)
         n.core.tick_realtime()
         assert n.world.applied == [1.0] * 7
+        assert n.core.diagnostics()["zero_torque_spells"] == "0"
         n.t += n.core.command_timeout + 0.01
+        n.core.tick_realtime()
         n.core.tick_realtime()
         assert n.world.applied == [0.0] * 7
         assert ("warning", "no command for 0.1 s: zero torque") in n.log.lines
+        d = n.core.diagnostics()  # one spell of two periods, counted for /diagnostics
+        assert (d["zero_torque_spells"], d["zero_torque_steps"]) == ("1", "2")
+        n.core.on_command("", [1.0] * 7)
+        n.core.tick_realtime()
+        n.t += n.core.command_timeout + 0.01
+        n.core.tick_realtime()
+        assert n.core.diagnostics()["zero_torque_spells"] == "2"  # a second spell
     finally:
         n.close()
 

@@ -100,12 +100,17 @@ def test_remapped_topics_carry_the_loop(tmp_path):
 
 
 @pytest.mark.parametrize("exe", [["sim"], ["controller"], ["record", "-o", "unused"],
-                                 ["param", "get", "/motion_controller", "controller"]])
+                                 ["param", "get", "/motion_controller", "controller"],
+                                 ["-m", "sim_bridge.node"],
+                                 ["-m", "motion_control.ros.controller_node"],
+                                 ["-m", "motion_control.cli.sim_and_controller"]])
 def test_a_command_line_rcl_refuses_is_one_clear_line_and_exit_2(exe, tmp_path):
     """A -p value that is not YAML (a URDF's text pasted on the command line): rcl refuses it;
     each program says so in one line naming the parameter and what to do, exits 2, no
-    traceback, and leaves nothing behind (no bag folder)."""
-    r = subprocess.run([str(BIN / exe[0]), *exe[1:], "--ros-args", "-p",
+    traceback, and leaves nothing behind (no bag folder). Started as ``python -m`` (the
+    module's own entry) too."""
+    cmd = [str(BIN / "python"), *exe] if exe[0] == "-m" else [str(BIN / exe[0]), *exe[1:]]
+    r = subprocess.run([*cmd, "--ros-args", "-p",
                         "robot_description:=a: b: c"], cwd=tmp_path,
                        env=ros_env(fresh_domain()), capture_output=True, text=True, timeout=60)
     assert r.returncode == 2, (r.returncode, r.stderr)

@@ -290,4 +290,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from motion_control.cli.entry import guarded
+
+    raise SystemExit(guarded(main, "python -m motion_control.cli.demo"))

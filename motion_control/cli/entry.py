@@ -6,8 +6,10 @@ a node runs, its own SIGINT/SIGTERM handling takes over. This module imports not
 from __future__ import annotations
 
 import importlib
+import os
 import signal
 import sys
+from collections.abc import Callable
 
 
 def _run(module: str) -> int:
@@ -18,8 +20,18 @@ def _run(module: str) -> int:
             main = importlib.import_module(module).main  # Ctrl-C now only sets the flag
         finally:
             signal.signal(signal.SIGINT, previous)
-        if interrupted:
-            return 130
+    except KeyboardInterrupt:  # a Ctrl-C just as the default handler came back
+        return 130
+    if interrupted:
+        return 130
+    return guarded(main, os.path.basename(sys.argv[0]) or module)
+
+
+def guarded(main: Callable[[], int], prog: str) -> int:
+    """``main()``, with rcl's refusal of the command line as one line and exit 2, ``prog``
+    (the program's name) first. Every program's ``python -m`` entry calls it too, so both ways
+    of starting one behave alike."""
+    try:
         return main()
     except RuntimeError as exc:
         # rcl refusing the command line (a -p value that is not YAML, such as a URDF's text
@@ -29,13 +41,12 @@ def _run(module: str) -> int:
 
         if not isinstance(exc, _rclpy.RCLError):
             raise
-        print(f"{module.rsplit('.', 1)[-1]}: error: the --ros-args were refused (check each "
+        print(f"{prog}: error: the --ros-args were refused (check each "
               f"-p NAME:=VALUE; a long text such as a URDF goes in a --params-file): {exc}",
               file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        # a Ctrl-C just as the default handler came back (seen: raised inside the restore
-        # itself, a traceback), or before the program's own handlers are in place
+        # a Ctrl-C before the program's own handlers are in place
         return 130
 
 

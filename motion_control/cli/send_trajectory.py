@@ -270,4 +270,6 @@ def _publish_and_wait(pub, msg, key: str, answers: list, spin_once, timeout: flo
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from motion_control.cli.entry import guarded
+
+    raise SystemExit(guarded(main, "python -m motion_control.cli.send_trajectory"))

@@ -4,8 +4,6 @@ parameters and topics as the two separate executables; --ros-args apply to both 
 
 from __future__ import annotations
 
-import sys
-
 
 def main(args: list[str] | None = None) -> int:
     from motion_control.core import parameters
@@ -25,4 +23,6 @@ def main(args: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from motion_control.cli.entry import guarded
+
+    raise SystemExit(guarded(main, "python -m motion_control.cli.sim_and_controller"))

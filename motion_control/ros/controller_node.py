@@ -363,4 +363,6 @@ def main(args: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    from motion_control.cli.entry import guarded
+
+    raise SystemExit(guarded(main, "python -m motion_control.ros.controller_node"))

@@ -575,3 +575,37 @@ def test_in_one_process_monitoring_and_clock_wait_until_the_sim_has_taken_the_co
         node.destroy_node()
         sim.destroy_node()
         rclpy.try_shutdown(context=ctx)
+
+
+@pytest.mark.parametrize("kind", ["events", "single"])
+def test_the_spin_loop_ends_quietly_when_the_context_is_shut_down_elsewhere(kind, capfd):
+    """run() checks no rclpy.ok() per turn (a cost in every period): a context shut down by
+    someone else ends the loop through the executor's own exception (EventsExecutor:
+    ExternalShutdownException; SingleThreadedExecutor: RCLError), exit code 0, no error logged."""
+    import signal
+
+    from motion_control.ros.run import run
+
+    calls: list[str] = []
+
+    def factory():
+        node = rclpy.create_node("shutdown_elsewhere")
+
+        def shut():
+            if not calls:
+                calls.append("shutdown")
+                rclpy.shutdown()
+
+        node.create_timer(0.05, shut)
+        return node
+
+    fallback = threading.Timer(20.0, lambda: (calls.append("fallback"),
+                                              os.kill(os.getpid(), signal.SIGINT)))
+    fallback.start()
+    try:
+        code = run([factory], ["x"], executor=kind)
+    finally:
+        fallback.cancel()
+    assert calls == ["shutdown"] and code == 0
+    err = capfd.readouterr().err
+    assert "callback failed" not in err and "fatal" not in err, err

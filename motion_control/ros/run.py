@@ -157,9 +157,11 @@ def attach_deferred(nodes: Sequence[Node]) -> list[DeferredWork]:
 def run_deferred(works: Sequence[DeferredWork], paced: Node | None) -> None:
     """One turn of deferred work after a turn of the spin loop: at most one job per node, each
     while the period has room (the paced node's slack when one steps at deadlines in this
-    process, else each node's own)."""
+    process, else each node's own). A node with nothing pending costs one test: the loop
+    turns ~3 times a period, and the slack alone is a few µs of Python a turn."""
     for w in works:
-        w.run_one(paced.slack() if paced is not None else w.slack())
+        if w._jobs:
+            w.run_one(paced.slack() if paced is not None else w.slack())
 
 
 def spin_once_paced(executor, paced: Node | None = None) -> None:
@@ -305,7 +307,10 @@ def run(factories: Sequence[Callable[[], Node]], args: Sequence[str] | None = No
             works = attach_deferred(nodes)
             if paced is not None:  # this thread waits for the deadlines: wake on time
                 set_timer_slack(1)
-            while rclpy.ok() and not stop.requested:
+            # no rclpy.ok() per turn (1.2-1.7 µs, ~3 turns a period): on a context shut down
+            # the EventsExecutor's spin_once raises ExternalShutdownException, the
+            # SingleThreadedExecutor's an RCLError; either ends the loop below
+            while not stop.requested:
                 try:
                     spin_once_paced(ex, paced)
                     if works:
@@ -313,7 +318,7 @@ def run(factories: Sequence[Callable[[], Node]], args: Sequence[str] | None = No
                 except (KeyboardInterrupt, ExternalShutdownException):
                     break
                 except Exception as exc:  # noqa: BLE001 - a callback failed: keep the node up
-                    if stop.requested:
+                    if stop.requested or not rclpy.ok():
                         break
                     now = time.monotonic()
                     errors = [t for t in errors if now - t < 1.0] + [now]

@@ -609,3 +609,43 @@ def test_the_spin_loop_ends_quietly_when_the_context_is_shut_down_elsewhere(kind
     assert calls == ["shutdown"] and code == 0
     err = capfd.readouterr().err
     assert "callback failed" not in err and "fatal" not in err, err
+
+
+def test_a_digest_survives_the_wire_and_names_one_message_only():
+    """~/trajectory_status names the input it answers by digest(): the sender's message and
+    the copy a subscriber gets (serialized and back, as DDS carries it) give the same digest,
+    for each input type; any changed value, name or time gives another."""
+    from builtin_interfaces.msg import Duration
+    from geometry_msgs.msg import PoseStamped, Transform
+    from rclpy.serialization import deserialize_message, serialize_message
+    from trajectory_msgs.msg import (
+        JointTrajectory,
+        JointTrajectoryPoint,
+        MultiDOFJointTrajectory,
+        MultiDOFJointTrajectoryPoint,
+    )
+
+    from motion_control.ros.messages import digest
+
+    joint = JointTrajectory(joint_names=JOINTS, points=[JointTrajectoryPoint(
+        positions=np.linspace(0, 1, 7) * k, velocities=[0.0] * 7,
+        time_from_start=Duration(sec=k, nanosec=5)) for k in range(1, 300)])
+    joint.header.frame_id = "base"
+    task = MultiDOFJointTrajectory(joint_names=["ee"], points=[MultiDOFJointTrajectoryPoint(
+        transforms=[Transform()], time_from_start=Duration(sec=1))])
+    task.points[0].transforms[0].rotation.w = 1.0
+    pose = PoseStamped()
+    pose.pose.position.x, pose.pose.orientation.w = 0.4, 1.0
+    for msg in (joint, task, pose):
+        copy = deserialize_message(serialize_message(msg), type(msg))
+        assert digest(copy) == digest(msg)
+    base = digest(joint)
+    changes = [lambda m: m.points[150].positions.__setitem__(3, 0.5 + 1e-15),
+               lambda m: setattr(m.points[298].time_from_start, "nanosec", 6),
+               lambda m: m.joint_names.__setitem__(0, "other"),
+               lambda m: setattr(m.header, "frame_id", "basf"),
+               lambda m: m.points.pop()]
+    for change in changes:
+        other = deserialize_message(serialize_message(joint), JointTrajectory)
+        change(other)
+        assert digest(other) != base

@@ -145,3 +145,46 @@ def test_the_reference_ends_when_its_last_active_trajectory_does():
     ref.start(["b"], [Point([0.2], (), (), 1.0)], 0.0, 0.0)
     assert ref.end_time == 2.0
     np.testing.assert_allclose(ref.sample(2.5)[0], [0.5, 0.2, 0.0])
+
+
+@pytest.mark.parametrize("fields", ["p", "pv", "pva"])
+def test_all_segments_built_at_once_equal_each_segment_from_its_formula(fields):
+    """The build evaluates the cubic/quintic formulas for every segment in one broadcast; each
+    segment's coefficients are those of the formula with that segment's own ends and length."""
+    from motion_control.core.trajectory import cubic, knot_velocities, quintic
+
+    rng = np.random.default_rng(3)
+    K, t = 40, np.cumsum(rng.uniform(0.01, 0.3, 40))
+    P = rng.uniform(-1, 1, (K, 2))
+    V = rng.uniform(-1, 1, (K, 2)) if "v" in fields else [()] * K
+    A = rng.uniform(-1, 1, (K, 2)) if "a" in fields else [()] * K
+    pts = [Point(P[k], V[k], A[k], t[k]) for k in range(K)]
+    start = (np.array([0.1, -0.2]), np.array([0.3, 0.0]), np.array([0.0, 0.5]))
+    traj = JointTrajectory(NAMES, pts, NAMES, start_time=0.0, now=0.0, start_state=start)
+    knots = np.concatenate([[0.0], t])
+    P1 = np.vstack([start[0], P])
+    V1 = np.vstack([start[1], V]) if "v" in fields else knot_velocities(knots, P1, start[1])
+    A1 = np.vstack([start[2], A]) if "a" in fields else None
+    assert traj.coeffs.shape == (K, 6, 2)
+    for k in range(K):
+        T = float(knots[k + 1] - knots[k])
+        want = (quintic(P1[k], V1[k], A1[k], P1[k + 1], V1[k + 1], A1[k + 1], T) if A1 is not None
+                else cubic(P1[k], V1[k], P1[k + 1], V1[k + 1], T))
+        np.testing.assert_allclose(traj.coeffs[k], want, rtol=1e-12, atol=1e-12)
+        p, v, _ = traj.sample(knots[k + 1] - 1e-12)  # each segment ends on its point
+        np.testing.assert_allclose(p, P1[k + 1], atol=1e-9)
+
+
+@pytest.mark.parametrize(("bad", "message"), [
+    ({"positions": [1.0]}, "point 5: positions has 1 values for 2 joint names"),
+    ({"positions": [1.0, np.inf]}, "point 5: positions has a non-finite value"),
+    ({"velocities": [0.0, np.nan]}, "point 5: velocities has a non-finite value"),
+])
+def test_a_bad_point_deep_in_a_long_trajectory_is_named(bad, message):
+    pts = [Point([0.1 * k, 0.0], [0.0, 0.0], (), 0.1 * (k + 1)) for k in range(200)]
+    p = pts[5]
+    pts[5] = Point(bad.get("positions", p.positions), bad.get("velocities", p.velocities), (),
+                   p.time_from_start)
+    with pytest.raises(TrajectoryError, match=message):
+        JointTrajectory(NAMES, pts, NAMES, start_time=0.0, now=0.0,
+                        start_state=(np.zeros(2), np.zeros(2), np.zeros(2)))

@@ -31,8 +31,9 @@ class Point:
     time_from_start: float = 0.0
 
 
-def quintic(p0, v0, a0, p1, v1, a1, T: float) -> np.ndarray:
-    """Coefficients c (6, n) of p(s) = Σ c_k s^k on [0, T] matching p, ṗ, p̈ at both ends."""
+def quintic(p0, v0, a0, p1, v1, a1, T) -> np.ndarray:
+    """Coefficients c (6, n) of p(s) = Σ c_k s^k on [0, T] matching p, ṗ, p̈ at both ends; with
+    the ends (K, n) and T (K, 1), the K segments' at once, c (6, K, n)."""
     dp = p1 - p0
     return np.array([
         p0, v0, 0.5 * a0,
@@ -42,8 +43,9 @@ def quintic(p0, v0, a0, p1, v1, a1, T: float) -> np.ndarray:
     ])
 
 
-def cubic(p0, v0, p1, v1, T: float) -> np.ndarray:
-    """Coefficients c (6, n) of the cubic on [0, T] matching p, ṗ at both ends (c4 = c5 = 0)."""
+def cubic(p0, v0, p1, v1, T) -> np.ndarray:
+    """Coefficients c (6, n) of the cubic on [0, T] matching p, ṗ at both ends (c4 = c5 = 0);
+    with the ends (K, n) and T (K, 1), the K segments' at once, c (6, K, n)."""
     dp = p1 - p0
     z = np.zeros_like(p0)
     return np.array([p0, v0, (3 * dp - (2 * v0 + v1) * T) / T**2,
@@ -118,13 +120,27 @@ def validate(joint_names: Sequence[str], points: Sequence[Point],
                               f"{list(known)}")
     fields = check_fields_and_times(
         [(len(p.velocities) > 0, len(p.accelerations) > 0, p.time_from_start) for p in points])
-    for i, p in enumerate(points):
-        _array("positions", p.positions, len(names), i)
-        if "v" in fields:
-            _array("velocities", p.velocities, len(names), i)
-        if "a" in fields:
-            _array("accelerations", p.accelerations, len(names), i)
+    for name, given in (("positions", True), ("velocities", "v" in fields),
+                        ("accelerations", "a" in fields)):
+        if given:
+            _rows(name, [getattr(p, name) for p in points], len(names))
     return [list(known).index(j) for j in names], fields
+
+
+def _rows(name: str, rows: Sequence[Sequence[float]], n: int) -> np.ndarray:
+    """One field of every point as an array (K, n), checked whole: a row whose length is not n
+    or that holds a non-finite value is named (the first such point), as ``_array`` names it.
+    One array for all points: per point, the checks cost ~30 µs (a 1,000-point trajectory held
+    the controller's loop thread 30 ms for them alone)."""
+    for i, r in enumerate(rows):
+        if len(r) != n:
+            _array(name, r, n, i)  # raises with the point's index
+    arr = np.array(rows, dtype=float).reshape(len(rows), n)
+    finite = np.isfinite(arr).all(axis=1)
+    if not finite.all():
+        i = int(np.flatnonzero(~finite)[0])
+        _array(name, rows[i], n, i)  # raises with the point's index
+    return arr
 
 
 def future_knots(time_from_start: Sequence[float], start_time: float,
@@ -179,14 +195,13 @@ class JointTrajectory:
             V = knot_velocities(self.knots, P, v0)
         if "a" in self.fields:
             A = np.array([a0] + [points[i].accelerations for i in keep], dtype=float)
-        coeffs = []
-        for k in range(len(self.knots) - 1):
-            T = self.knots[k + 1] - self.knots[k]
-            if "a" in self.fields:
-                coeffs.append(quintic(P[k], V[k], A[k], P[k + 1], V[k + 1], A[k + 1], T))
-            else:
-                coeffs.append(cubic(P[k], V[k], P[k + 1], V[k + 1], T))
-        self.coeffs = np.array(coeffs)  # (segments, 6, n)
+        # every segment at once: the formulas broadcast over (segments, n), T (segments, 1)
+        T = np.diff(self.knots)[:, None]
+        if "a" in self.fields:
+            c = quintic(P[:-1], V[:-1], A[:-1], P[1:], V[1:], A[1:], T)
+        else:
+            c = cubic(P[:-1], V[:-1], P[1:], V[1:], T)
+        self.coeffs = np.ascontiguousarray(c.transpose(1, 0, 2))  # (segments, 6, n)
         self._segments = list(self.coeffs)  # (6, n) each: no 3-D indexing per step
         self._knots = self.knots.tolist()
         self.final = P[-1].copy()

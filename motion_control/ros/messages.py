@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import array
+
 import numpy as np
 import pinocchio as pin
 from builtin_interfaces.msg import Duration, Time
@@ -57,25 +59,49 @@ class DiagnosticsMessage:
         return s
 
 
-def _canonical(value):
-    """A message as nested tuples of its fields' values (sequences as tuples, numpy scalars as
-    Python numbers), the same for the sender's message and the receiver's copy."""
-    if hasattr(value, "get_fields_and_field_types"):
-        return tuple((f, _canonical(getattr(value, f))) for f in value.get_fields_and_field_types())
-    if isinstance(value, (list, tuple)) or hasattr(value, "tolist"):
-        items = value.tolist() if hasattr(value, "tolist") else value
-        return tuple(_canonical(x) for x in items) if isinstance(items, list) else items
-    return value
+#: message class -> its field names (get_fields_and_field_types copies a dict per call)
+_FIELDS: dict[type, tuple[str, ...]] = {}
+
+
+def _feed(h, value) -> None:
+    """Feed a message's field values to the hash h, each tagged and length-prefixed, the same
+    for the sender's message and the receiver's copy: a message field by field (names too), a
+    float64[] (array('d')) or fixed-size array (numpy) as its bytes, a sequence element by
+    element, anything else (numbers, strings) as its repr."""
+    fields = _FIELDS.get(type(value))
+    if fields is None and hasattr(value, "get_fields_and_field_types"):
+        fields = _FIELDS[type(value)] = tuple(value.get_fields_and_field_types())
+    if fields is not None:
+        h.update(b"{")
+        for f in fields:
+            h.update(f.encode())
+            _feed(h, getattr(value, f))
+        h.update(b"}")
+    elif isinstance(value, (array.array, np.ndarray)):
+        raw = value.tobytes()
+        kind = value.typecode if isinstance(value, array.array) else str(value.dtype)
+        h.update(b"a" + kind.encode() + len(raw).to_bytes(8, "little") + raw)
+    elif isinstance(value, (list, tuple)):
+        h.update(b"[" + len(value).to_bytes(8, "little"))
+        for x in value:
+            _feed(h, x)
+    else:
+        r = repr(value).encode()
+        h.update(b"v" + len(r).to_bytes(8, "little") + r)
 
 
 def digest(msg) -> str:
     """16 hex digits of the SHA-256 of the message's field values: how ~/trajectory_status
     names the message it answers (sender and controller compute it from the same values; no
     clock, executor or log format involved). Not of the CDR bytes: their padding is not
-    zeroed, so one message serializes to different bytes."""
+    zeroed, so one message serializes to different bytes. Float arrays are hashed as their
+    bytes: the repr of every value made a 1,000-point trajectory's digest ~30-50 ms of the
+    controller's loop thread."""
     import hashlib
 
-    return hashlib.sha256(repr(_canonical(msg)).encode()).hexdigest()[:16]
+    h = hashlib.sha256()
+    _feed(h, msg)
+    return h.hexdigest()[:16]
 
 
 def sec_to_stamp(t: float) -> Time:

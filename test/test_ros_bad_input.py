@@ -11,7 +11,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from ros_helpers import JOINTS, Q0, probe_command
+from ros_helpers import JOINTS, Q0, probe_command, stamp
 
 pytestmark = pytest.mark.timeout(180)
 
@@ -71,8 +71,17 @@ def test_bad_messages_on_every_topic_leave_the_nodes_up_and_tracking(system):
         huge.points.append(JointTrajectoryPoint(
             positions=(Q0 + 0.05 * np.sin(np.pi * t / 5.0)).tolist(),
             time_from_start=Duration(sec=int(t), nanosec=int(round((t % 1) * 1e9)))))
+    sent = system.sim_time()
     system.traj_pub.publish(huge)
-    system.probe.spin_for(0.5)
+    # followed to its end (5 s): it ends on Q0, and the next trajectory starts from a
+    # reference at rest (System.send dates a trajectory by when the reference starts to move;
+    # a reference still moving on this one dated the next one too early: seen once in CI,
+    # the arm 98 % of the way at the deadline)
+    system.probe.wait_for(lambda: system.references and stamp(system.references[-1]) > sent + 5.0
+                          and np.allclose(system.references[-1].position, Q0, atol=1e-9), 60,
+                          "the 10,000-point trajectory to end on Q0")
+    system.wait_sim_time(system.sim_time() + 0.5)
+    np.testing.assert_allclose(system.q(), Q0, atol=2e-3)
     assert all(p.alive() for p in system.procs)
     goal = Q0 + np.array([0.2, 0.1, -0.2, 0.2, 0.1, -0.1, 0.2])
     t = system.send([goal], [1.0])

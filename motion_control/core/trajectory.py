@@ -100,7 +100,16 @@ def check_fields_and_times(points: Sequence[tuple[bool, bool, float]]) -> str:
 
 def validate(joint_names: Sequence[str], points: Sequence[Point],
              known: Sequence[str]) -> tuple[list[int], str]:
-    """Check a trajectory whole; return the model indices of its joints and its field set.
+    """Check a trajectory whole; return the model indices of its joints and its field set
+    (``checked``, without the arrays)."""
+    indices, fields, _ = checked(joint_names, points, known)
+    return indices, fields
+
+
+def checked(joint_names: Sequence[str], points: Sequence[Point], known: Sequence[str]
+            ) -> tuple[list[int], str, dict[str, np.ndarray]]:
+    """Check a trajectory whole; return the model indices of its joints, its field set and
+    each given field of every point as one array (K, n), by name ("positions", ...).
 
     Refuses: no names or no points, unknown or duplicate names, lengths that disagree with the
     names, fields present in some points only, accelerations without velocities,
@@ -120,11 +129,10 @@ def validate(joint_names: Sequence[str], points: Sequence[Point],
                               f"{list(known)}")
     fields = check_fields_and_times(
         [(len(p.velocities) > 0, len(p.accelerations) > 0, p.time_from_start) for p in points])
-    for name, given in (("positions", True), ("velocities", "v" in fields),
-                        ("accelerations", "a" in fields)):
-        if given:
-            _rows(name, [getattr(p, name) for p in points], len(names))
-    return [list(known).index(j) for j in names], fields
+    rows = {name: _rows(name, [getattr(p, name) for p in points], len(names))
+            for name, given in (("positions", True), ("velocities", "v" in fields),
+                                ("accelerations", "a" in fields)) if given}
+    return [list(known).index(j) for j in names], fields, rows
 
 
 def _rows(name: str, rows: Sequence[Sequence[float]], n: int) -> np.ndarray:
@@ -183,18 +191,18 @@ class JointTrajectory:
         the first knot are dropped, as joint_trajectory_controller does; if none is left the
         trajectory is refused.
         """
-        self.indices, self.fields = validate(joint_names, points, known)
+        self.indices, self.fields, rows = checked(joint_names, points, known)
         self.joint_names = list(joint_names)
         n = len(self.indices)
         q0, v0, a0 = (np.asarray(x, dtype=float).reshape(n) for x in start_state)
         self.knots, keep = future_knots([p.time_from_start for p in points], start_time, now)
-        P = np.array([q0] + [points[i].positions for i in keep], dtype=float)
+        P = np.vstack([q0, rows["positions"][keep]])
         if "v" in self.fields:
-            V = np.array([v0] + [points[i].velocities for i in keep], dtype=float)
+            V = np.vstack([v0, rows["velocities"][keep]])
         else:
             V = knot_velocities(self.knots, P, v0)
         if "a" in self.fields:
-            A = np.array([a0] + [points[i].accelerations for i in keep], dtype=float)
+            A = np.vstack([a0, rows["accelerations"][keep]])
         # every segment at once: the formulas broadcast over (segments, n), T (segments, 1)
         T = np.diff(self.knots)[:, None]
         if "a" in self.fields:

@@ -90,6 +90,15 @@ class SimNode(Node):
             return 0.0
         return self._deadline - time.perf_counter()
 
+    @property
+    def period(self) -> float:
+        """s between steps (time_step)."""
+        return self.world.config.time_step
+
+    def answered(self) -> bool:
+        """The state offered last has had its answer (or no state was offered yet)."""
+        return self.core.answered
+
     def on_deadline(self) -> None:
         """realtime: the step due at next_deadline() (k·time_step); a period begun more than
         one period late counts in late_steps, and far behind (suspended?) resynchronises: the

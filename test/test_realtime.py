@@ -142,10 +142,16 @@ def test_with_use_sim_time_the_sim_keeps_the_worlds_time_without_reading_its_own
 
 
 class _AlwaysLate:
-    """A paced node that is always behind: its deadline is always past."""
+    """A paced node that is always behind: its deadline is always past (by a second), and
+    every state it offered has its answer."""
+
+    period = 0.001
 
     def __init__(self) -> None:
         self.steps = 0
+
+    def answered(self) -> bool:
+        return True
 
     def next_deadline(self) -> float:
         return time.perf_counter() - 1.0
@@ -179,6 +185,101 @@ def test_a_loop_that_stays_late_still_serves_its_callbacks():
                 spin_once_paced(ex, paced)
         assert got == [float(k) for k in range(1, 21)], got
         assert paced.steps >= 20  # and it stepped at every turn
+    finally:
+        ex.shutdown(timeout_sec=1.0)
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+class _JustDue:
+    """A paced node whose step fell due just now (on time), its last state answered or not;
+    ``order`` records what ran: its steps and a subscription's callbacks."""
+
+    period = 0.001
+
+    def __init__(self, answered: bool, order: list[str]) -> None:
+        self._answered, self.order = answered, order
+        self.deadline = time.perf_counter()
+
+    def next_deadline(self) -> float:
+        return self.deadline
+
+    def answered(self) -> bool:
+        return self._answered
+
+    def on_deadline(self) -> None:
+        self.order.append("step")
+
+
+@pytest.mark.parametrize("answered", [True, False])
+def test_a_due_step_serves_a_ready_callback_first_only_while_its_answer_is_out(answered):
+    """Due and on time: with the state's answer in, the step goes at once (the ready callback
+    waits for the next turn: it cannot be the answer); without it, the callback that is ready,
+    which may be the answer, is served first."""
+    from std_msgs.msg import Float64MultiArray
+
+    ctx = _context()
+    node = rclpy.create_node("due", context=ctx)
+    order: list[str] = []
+    node.create_subscription(Float64MultiArray, "cmd", lambda m: order.append("callback"), 10)
+    pub = node.create_publisher(Float64MultiArray, "cmd", 10)
+    ex = make_executor("events", ctx)
+    ex.add_node(node)
+    try:
+        end = time.monotonic() + 10
+        while not pub.get_subscription_count() and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+        pub.publish(Float64MultiArray(data=[1.0]))
+        time.sleep(0.2)  # the sample is in the executor's queue: the callback is ready
+        paced = _JustDue(answered, order)
+        spin_once_paced(ex, paced)
+        assert order == (["step"] if answered else ["callback", "step"]), order
+        if answered:  # and the next turn serves it
+            end = time.monotonic() + 2.0
+            while order == ["step"] and time.monotonic() < end:
+                ex.spin_once(timeout_sec=0.05)
+            assert order == ["step", "callback"]
+    finally:
+        ex.shutdown(timeout_sec=1.0)
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+def test_a_due_step_takes_an_answer_two_callbacks_away_in_one_process():
+    """In one process the answer is two ready callbacks away from a due step: the controller's
+    state callback publishes it, then the sim's command callback takes it. Both are served
+    before the step (one only: the step found the answer published and not taken, a miss)."""
+    from std_msgs.msg import Float64MultiArray
+
+    ctx = _context()
+    node = rclpy.create_node("chain", context=ctx)
+    order: list[str] = []
+    paced = _JustDue(False, order)
+    answer_pub = node.create_publisher(Float64MultiArray, "answer", 10)
+
+    def on_state(m):
+        order.append("state")
+        answer_pub.publish(m)
+
+    def on_answer(m):
+        order.append("answer")
+        paced._answered = True
+
+    node.create_subscription(Float64MultiArray, "state", on_state, 10)
+    node.create_subscription(Float64MultiArray, "answer", on_answer, 10)
+    state_pub = node.create_publisher(Float64MultiArray, "state", 10)
+    ex = make_executor("events", ctx)
+    ex.add_node(node)
+    try:
+        end = time.monotonic() + 10
+        while not (state_pub.get_subscription_count() and answer_pub.get_subscription_count()) \
+                and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+        state_pub.publish(Float64MultiArray(data=[1.0]))
+        time.sleep(0.2)  # the state's callback is ready
+        paced.deadline = time.perf_counter()
+        spin_once_paced(ex, paced)
+        assert order == ["state", "answer", "step"], order
     finally:
         ex.shutdown(timeout_sec=1.0)
         node.destroy_node()

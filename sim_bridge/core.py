@@ -140,11 +140,6 @@ class SimCore:
             self.steps_published += 1
 
     @property
-    def answered(self) -> bool:
-        """The state offered last has had its answer (True before the first offer)."""
-        return self._answered
-
-    @property
     def awaiting_answer(self) -> bool:
         """The state offered has no answer yet from a controller that is answering (a command
         came within command_timeout): the answer may still come in this period."""

@@ -95,9 +95,10 @@ class SimNode(Node):
         """s between steps (time_step)."""
         return self.world.config.time_step
 
-    def answered(self) -> bool:
-        """The state offered last has had its answer (or no state was offered yet)."""
-        return self.core.answered
+    def awaiting_answer(self) -> bool:
+        """The state offered last awaits its answer from a controller that is answering
+        (SimCore.awaiting_answer): it may be queued."""
+        return self.core.awaiting_answer
 
     def on_deadline(self) -> None:
         """realtime: the step due at next_deadline() (k·time_step); a period begun more than

@@ -143,15 +143,15 @@ def test_with_use_sim_time_the_sim_keeps_the_worlds_time_without_reading_its_own
 
 class _AlwaysLate:
     """A paced node that is always behind: its deadline is always past (by a second), and
-    every state it offered has its answer."""
+    no state it offered awaits an answer."""
 
     period = 0.001
 
     def __init__(self) -> None:
         self.steps = 0
 
-    def answered(self) -> bool:
-        return True
+    def awaiting_answer(self) -> bool:
+        return False
 
     def next_deadline(self) -> float:
         return time.perf_counter() - 1.0
@@ -198,14 +198,14 @@ class _JustDue:
     period = 0.001
 
     def __init__(self, answered: bool, order: list[str]) -> None:
-        self._answered, self.order = answered, order
+        self.awaiting, self.order = not answered, order
         self.deadline = time.perf_counter()
 
     def next_deadline(self) -> float:
         return self.deadline
 
-    def answered(self) -> bool:
-        return self._answered
+    def awaiting_answer(self) -> bool:
+        return self.awaiting
 
     def on_deadline(self) -> None:
         self.order.append("step")
@@ -263,7 +263,7 @@ def test_a_due_step_takes_an_answer_two_callbacks_away_in_one_process():
 
     def on_answer(m):
         order.append("answer")
-        paced._answered = True
+        paced.awaiting = False
 
     node.create_subscription(Float64MultiArray, "state", on_state, 10)
     node.create_subscription(Float64MultiArray, "answer", on_answer, 10)

@@ -16,7 +16,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 SPIN_TIMEOUT = 0.1  # s. EventsExecutor here needs a timeout to hear other processes.
-#: a due step whose state lacks its answer first serves up to this many ready callbacks, until
+#: a due step whose state awaits its answer first serves up to this many ready callbacks, until
 #: the answer is in: in one process the state's callback and then the answer's are two turns
 READY_TURNS = 3
 #: s: a deferred job starts only when the slack before the next step covers its usual duration
@@ -170,25 +170,25 @@ def run_deferred(works: Sequence[DeferredWork], paced: Node | None) -> None:
 def spin_once_paced(executor, paced: Node | None = None) -> None:
     """One turn of the spin loop: serve one callback (at most SPIN_TIMEOUT s of waiting); with
     ``paced``, a node stepping at deadlines (the realtime sim: ``next_deadline()``, a
-    time.perf_counter() value, ``period`` (s), ``answered()`` and ``on_deadline()``), wait at
-    most up to its deadline and step it once due. Callbacks and steps share this one thread and
-    one clock: no thread contends for the GIL, no timer fires early.
+    time.perf_counter() value, ``period`` (s), ``awaiting_answer()`` and ``on_deadline()``),
+    wait at most up to its deadline and step it once due. Callbacks and steps share this one
+    thread and one clock: no thread contends for the GIL, no timer fires early.
 
     Due, the step goes first unless a callback may be needed before it:
-    - the state offered has no answer yet: callbacks that are ready are served (without
-      waiting), up to READY_TURNS, until it is in. In one process that is the controller's
-      state callback, then the sim's command callback. Serving one callback only, a step due
-      at once (a loop catching up after a late wake-up) found the answer published but not yet
-      taken, and missed: most of the one-process misses were that;
-    - the step is over a period late with its answer in: one ready callback is served (a loop
-      that stays behind must still take its commands: stepping alone starved them, and a sim
-      on a loaded machine took no command for 0.1 s and zeroed the torque with its controller
-      alive).
-    On time with the answer in, nothing the step needs can be queued, and the empty turn cost
-    ~20 µs of the ~130 µs of CPU a period in one process. Measured interleaved, 20 s each in
-    one process: 107-116 against 130-145 µs of CPU per step; missed periods 0.04-0.06 against
-    0.01-0.19 %, the rest late wake-ups (answers missing at a step: 0 in 2 × 20 s). (Stepping at once whenever on time, answer or not, missed more: 0.92-3.84 %
-    against 0.23-1.01 % in 4 interleaved runs of 8 s.)"""
+    - the state offered awaits its answer from a controller that is answering: callbacks that
+      are ready are served (without waiting), up to READY_TURNS, until it is in. In one process
+      that is the controller's state callback, then the sim's command callback. Serving one
+      only, a step due at once (a loop catching up after a late wake-up) found the answer
+      published but not yet taken, and missed: most of the one-process misses were that;
+    - the step is over a period late: one ready callback is served (a loop that stays behind
+      must still take its commands: stepping alone starved them, and a sim on a loaded machine
+      took no command for 0.1 s and zeroed the torque with its controller alive).
+    On time with no answer awaited, nothing the step needs can be queued, and the empty turn
+    cost ~20 µs of the ~130 µs of CPU a period in one process. Interleaved, 20 s each in one
+    process: 107-116 against 130-145 µs of CPU per step; missed periods 0.04-0.06 against
+    0.01-0.19 %, the rest late wake-ups (answers missing at a step: 0 in 2 × 20 s). Stepping
+    at once whenever on time, answer or not, missed more (0.92-3.84 % against 0.23-1.01 %, 4
+    interleaved runs of 8 s)."""
     if paced is None:
         executor.spin_once(timeout_sec=SPIN_TIMEOUT)
         return
@@ -196,10 +196,10 @@ def spin_once_paced(executor, paced: Node | None = None) -> None:
     if delay > 0:
         executor.spin_once(timeout_sec=min(delay, SPIN_TIMEOUT))
         return
-    if not paced.answered():
+    if paced.awaiting_answer():
         for _ in range(READY_TURNS):
             executor.spin_once(timeout_sec=0.0)
-            if paced.answered():
+            if not paced.awaiting_answer():
                 break
     elif -delay > paced.period:
         executor.spin_once(timeout_sec=0.0)

@@ -3,6 +3,8 @@ both sides of its bound, the divergence guard trips on run-aways and not on hard
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -183,6 +185,47 @@ def test_an_unstable_gain_is_refused_naming_joint_gain_and_bound():
                                         r"0\.000\d+ kg m²\) makes the sampled loop unstable at "
                                         r"a 1 ms period.*kv\[6\] must be below 0\.\d+"):
         settings.build(m, {"controller": "pd", "kv": [0, 0, 0, 0, 0, 0, 20.0]},
+                       q=np.array(START["iiwa"]))
+
+
+def test_a_joint_whose_gains_are_all_too_large_is_told_by_how_much_to_scale_them():
+    """lbr_iiwa_joint_7 (inertia ~1e-3 kg m²) with kp = 1e4 and kv = 40: kp h²/I and kv h/I
+    are far beyond the sampled loop's bounds, so lowering either alone cannot make it stable.
+    The refusal names both gains and a common factor, and the factor is right: the gains times
+    0.9 of it are accepted, times 1.1 of it refused. Both were given, the other joints' gains
+    derived: the refusal does not call them derived (it did, gain by name, not by entry)."""
+    m = MODELS["iiwa"]
+    q0 = np.array(START["iiwa"])
+
+    def pd(scale: float) -> dict:
+        return {"controller": "pd", "kp": [0.0] * 6 + [1e4 * scale],
+                "kv": [0.0] * 6 + [40.0 * scale]}
+
+    with pytest.raises(GainError) as refused:
+        settings.build(m, pd(1.0), q=q0)
+    text = str(refused.value)
+    found = re.search(r"kp\[6\] = 1e\+04, kv\[6\] = 40 on lbr_iiwa_joint_7 make the sampled "
+                      r"loop unstable at a 1 ms period .*: scale them by less than ([0-9.e+-]+) "
+                      r"\(kp\[6\] < ([0-9.e+-]+), kv\[6\] < ([0-9.e+-]+)\)$", text)
+    assert found, text
+    factor = float(found.group(1))
+    assert 0 < factor < 1
+    assert float(found.group(2)) == pytest.approx(1e4 * factor, rel=5e-3)
+    assert float(found.group(3)) == pytest.approx(40.0 * factor, rel=5e-3)
+    assert "derived" not in text
+    settings.build(m, pd(0.9 * factor), q=q0)  # the advice, followed: accepted
+    with pytest.raises(GainError, match=r"lbr_iiwa_joint_7"):
+        settings.build(m, pd(1.1 * factor), q=q0)
+
+
+def test_a_refusal_calls_a_gain_derived_only_where_its_entry_was():
+    """kp[0] given, kv[0] derived from a natural frequency far too high: the refusal names
+    kv[0] and says it was derived, and what to change."""
+    with pytest.raises(GainError, match=r"kv\[0\] = .* on lbr_iiwa_joint_1 .*\(kv was derived "
+                                        r"from the bandwidth: lower the natural frequency or set "
+                                        r"kv\)"):
+        settings.build(MODELS["iiwa"], {"controller": "pd", "kp": [1e4] + [0.0] * 6,
+                                        "natural_frequency": 3000.0},
                        q=np.array(START["iiwa"]))
 
 

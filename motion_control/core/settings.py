@@ -57,7 +57,7 @@ class Built:
     law: ControlLaw
     effort_limit: np.ndarray
     stale_command: str
-    derived: set[str]
+    derived: set[str]  # gains derived, by name and by entry (settings.mark_derived)
     q: np.ndarray
     period: float
     task: TaskConfig
@@ -76,8 +76,9 @@ class Built:
             parts += [f"kp {format_vector(law.kp)}", f"kv {format_vector(law.kv)}"]
             if law.integrates:
                 parts.append(f"ki {format_vector(law.ki)}")
-        if self.derived:
-            parts.append(f"(derived: {', '.join(sorted(self.derived))})")
+        names = sorted(x for x in self.derived if "[" not in x)  # not each entry
+        if names:
+            parts.append(f"(derived: {', '.join(names)})")
         parts.append(f"checked at {self.period * 1e3:g} ms")
         return " ".join(parts)
 
@@ -115,9 +116,23 @@ def _given_or_derived(name: str, value: Any, derived: np.ndarray, n: int,
         i = int(bad[0])
         raise SettingsError(f"{name}[{i}] = {given[i]:g} is not positive (0: derived from the "
                             f"bandwidth)")
-    if np.any(given == 0):
-        used.add(name)
+    mark_derived(used, name, given == 0)
     return np.where(given == 0, derived, given)
+
+
+def mark_derived(used: set[str], name: str, where: np.ndarray) -> None:
+    """Record in ``used`` that gain ``name`` was derived at the entries ``where`` (bool (n,)):
+    its name (some entry was: the log says so) and each entry ``name[i]``, so a refusal tells
+    a derived entry from a given one of the same gain."""
+    where = np.asarray(where, dtype=bool)
+    if where.any():
+        used.add(name)
+        used.update(f"{name}[{i}]" for i in np.flatnonzero(where))
+
+
+def forget_derived(used: set[str], name: str) -> None:
+    """Drop gain ``name`` and its entries from ``used`` (a gain the law does not use)."""
+    used.difference_update({x for x in used if x == name or x.startswith(f"{name}[")})
 
 
 def build(model: RobotModel, values: Mapping[str, Any], q: np.ndarray | None = None,
@@ -187,9 +202,10 @@ def build_steps(model: RobotModel, values: Mapping[str, Any], q: np.ndarray | No
     gains = {k: _given_or_derived(k, v[k], d[k], n, derived) for k in ("kp", "kv", "ki")}
     if use_omega:
         gains["kp"], gains["kv"] = d["kp"], d["kv"]
-        derived |= {"kp", "kv"}
+        for k in ("kp", "kv"):
+            mark_derived(derived, k, np.ones(n, dtype=bool))
     if name not in ("pid", "pid_inverse_dynamics"):
-        derived.discard("ki")
+        forget_derived(derived, "ki")
     gains = make_gains(n, kp=gains["kp"], kv=gains["kv"], ki=gains["ki"],
                        damping_ratio=zeta_v,
                        integral_limit=v["integral_limit"])
@@ -257,7 +273,8 @@ def task_config_steps(model: RobotModel, v: Mapping[str, Any], name: str,
     tkv = _given_or_derived("task.kv", v["task.kv"], dkv, TASK_DIM, derived)
     if use_omega:
         tkp, tkv = dkp, dkv
-        derived |= {"task.kp", "task.kv"}
+        for k in ("task.kp", "task.kv"):
+            mark_derived(derived, k, np.ones(TASK_DIM, dtype=bool))
     gains = make_task_gains(
         kp=tkp, kv=tkv, ki=v["task.ki"], damping_ratio=zeta_v,
         integral_limit=v["task.integral_limit"])

@@ -84,7 +84,8 @@ class LoopModel:
     coords: names of the m coordinates (joint names or task axes); gains: parameter name →
     (m,) values as the user sets them (e.g. ``{"kp": ..., "kv": ...}``); matrices: gains →
     (A_p, A_v, A_i or None); inertia: (m,) the inertia each coordinate moves (for the
-    message), with its unit; derived: gain names that were derived rather than given.
+    message), with its unit; derived: the gains derived rather than given, by name and by entry
+    (``"kp"`` and ``"kp[3]"``: settings.mark_derived).
     """
 
     coords: Sequence[str]
@@ -169,7 +170,7 @@ def _refuse_steps(loop: LoopModel, h: float, margin: float, what: str, rho: floa
                 else loop.inertia_unit[coord])
         where += f" (inertia {loop.inertia[coord]:.3g} {unit})"
     derived = (f" ({name} was derived from the bandwidth: lower the natural frequency or set "
-               f"{name})" if name in loop.derived else "")
+               f"{name})" if f"{name}[{coord}]" in loop.derived else "")
     if bound is None:
         scale = yield from _joint_scale_steps(loop, h, margin, coord, slices)
         given = ", ".join(f"{k}[{coord}] = {v[coord]:.4g}" for k, v in loop.gains.items())

@@ -57,7 +57,7 @@ class Built:
     law: ControlLaw
     effort_limit: np.ndarray
     stale_command: str
-    derived: set[str]  # gains derived, by name and by entry (settings.mark_derived)
+    derived: set[str]  # the gain entries derived, "kp[3]" (mark_derived)
     q: np.ndarray
     period: float
     task: TaskConfig
@@ -76,9 +76,8 @@ class Built:
             parts += [f"kp {format_vector(law.kp)}", f"kv {format_vector(law.kv)}"]
             if law.integrates:
                 parts.append(f"ki {format_vector(law.ki)}")
-        names = sorted(x for x in self.derived if "[" not in x)  # not each entry
-        if names:
-            parts.append(f"(derived: {', '.join(names)})")
+        if self.derived:
+            parts.append(f"(derived: {', '.join(derived_names(self.derived))})")
         parts.append(f"checked at {self.period * 1e3:g} ms")
         return " ".join(parts)
 
@@ -121,18 +120,19 @@ def _given_or_derived(name: str, value: Any, derived: np.ndarray, n: int,
 
 
 def mark_derived(used: set[str], name: str, where: np.ndarray) -> None:
-    """Record in ``used`` that gain ``name`` was derived at the entries ``where`` (bool (n,)):
-    its name (some entry was: the log says so) and each entry ``name[i]``, so a refusal tells
-    a derived entry from a given one of the same gain."""
-    where = np.asarray(where, dtype=bool)
-    if where.any():
-        used.add(name)
-        used.update(f"{name}[{i}]" for i in np.flatnonzero(where))
+    """Record in ``used`` each entry ``name[i]`` of gain ``name`` derived (``where``, bool
+    (n,)), so a refusal tells a derived entry from a given one of the same gain."""
+    used.update(f"{name}[{i}]" for i in np.flatnonzero(where))
+
+
+def derived_names(used: set[str]) -> list[str]:
+    """The gains with an entry in ``used`` (``mark_derived``), sorted: ``kp[3]`` → ``kp``."""
+    return sorted({x.split("[", 1)[0] for x in used})
 
 
 def forget_derived(used: set[str], name: str) -> None:
-    """Drop gain ``name`` and its entries from ``used`` (a gain the law does not use)."""
-    used.difference_update({x for x in used if x == name or x.startswith(f"{name}[")})
+    """Drop the entries of gain ``name`` from ``used`` (a gain the law does not use)."""
+    used.difference_update({x for x in used if x.startswith(f"{name}[")})
 
 
 def build(model: RobotModel, values: Mapping[str, Any], q: np.ndarray | None = None,

@@ -84,8 +84,8 @@ class LoopModel:
     coords: names of the m coordinates (joint names or task axes); gains: parameter name →
     (m,) values as the user sets them (e.g. ``{"kp": ..., "kv": ...}``); matrices: gains →
     (A_p, A_v, A_i or None); inertia: (m,) the inertia each coordinate moves (for the
-    message), with its unit; derived: the gains derived rather than given, by name and by entry
-    (``"kp"`` and ``"kp[3]"``: settings.mark_derived).
+    message), with its unit; derived: the gain entries derived rather than given (``"kp[3]"``:
+    settings.mark_derived).
     """
 
     coords: Sequence[str]

@@ -77,7 +77,7 @@ class SimNode(Node):
         if self.mode != "realtime":
             return None
         if self._deadline is None:
-            self._deadline = time.perf_counter() + self.world.config.time_step
+            self._deadline = time.perf_counter() + self.period
         return self._deadline
 
     def slack(self) -> float:
@@ -104,7 +104,7 @@ class SimNode(Node):
         """realtime: the step due at next_deadline() (k·time_step); a period begun more than
         one period late counts in late_steps, and far behind (suspended?) resynchronises: the
         periods it drops count in skipped_periods."""
-        period = self.world.config.time_step
+        period = self.period
         late = time.perf_counter() - self._deadline
         if late > period:
             self.core.late_steps += 1

@@ -169,8 +169,7 @@ class SimCore:
         try:
             tau = self.world.check_command(data)
         except CommandError as exc:
-            self.rejected += 1
-            self._bad_input.warn(f"command rejected, not applied: {exc}")
+            self.refuse(str(exc))
             return
         if self.mode == "lockstep" and self.wait_for_subscribers and \
                 self._subscribers() < self.wait_for_subscribers:
@@ -192,6 +191,12 @@ class SimCore:
                 return
             self.world.step_checked(tau)
             self._offer(False)
+
+    def refuse(self, reason: str) -> None:
+        """A command that could not be read at all (``reason`` says why): counted and logged
+        (throttled) as a rejected command; nothing applied."""
+        self.rejected += 1
+        self._bad_input.warn(f"command rejected, not applied: {reason}")
 
     def check_lockstep(self) -> None:
         """Lockstep timer: no answer for a while → offer the state again (never step)."""

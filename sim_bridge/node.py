@@ -17,6 +17,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
+from motion_control.ros.cdr import JointStateWriter, read_command
 from motion_control.ros.messages import DiagnosticsMessage
 from motion_control.ros.node_log import NodeLog
 from motion_control.ros.parameters import declare
@@ -38,7 +39,9 @@ class SimNode(Node):
         if self.publish_clock:
             self._drop_own_clock_reader()
         self.clock_every = int(values["clock_every"])
-        self._state = JointState(name=w.joint_names + list(w.held))
+        # the state and the command as CDR bytes (motion_control.ros.cdr): rclpy's conversion
+        # of each message was the larger part of the loop's cost
+        self._state = JointStateWriter(w.joint_names + list(w.held))
         self._clock_msg = ClockMsg()
         self._held_q = list(w.held.values())
         self._zeros_held = [0.0] * len(w.held)
@@ -51,7 +54,7 @@ class SimNode(Node):
                             self._state_pub.get_subscription_count)
         self.mode = self.core.mode
         self.create_subscription(Float64MultiArray, "effort_controller/commands",
-                                 self._on_command, 10)
+                                 self._on_command, 10, raw=True)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         # realtime: stepped at absolute deadlines on the executor's own thread (run() spins up
         # to next_deadline() and calls on_deadline()): one thread, one clock. A thread of its
@@ -116,18 +119,15 @@ class SimNode(Node):
 
     def _publish_state(self, reoffer: bool = False) -> None:
         q, v, tau = self.world.state_lists()
-        msg = self._state
-        ns = self.world.time_ns
-        stamp = msg.header.stamp
-        stamp.sec, stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
-        msg.position = q + self._held_q
-        msg.velocity = v + self._zeros_held
-        msg.effort = tau + self._zeros_held
-        self._state_pub.publish(msg)  # first: the controller is waiting for it
+        sec, nanosec = divmod(self.world.time_ns, 1_000_000_000)
+        zeros = self._zeros_held
+        # first: the controller is waiting for it
+        self._state_pub.publish(self._state.write(sec, nanosec, q + self._held_q, v + zeros,
+                                                  tau + zeros))
         self.core.offered(reoffer)
         if self.publish_clock and not reoffer and self.world.steps % self.clock_every == 0:
             clock = self._clock_msg.clock
-            clock.sec, clock.nanosec = stamp.sec, stamp.nanosec
+            clock.sec, clock.nanosec = sec, nanosec
             # after the answer: in one process it would delay the controller's callback, and
             # every use_sim_time node's clock callback with it
             self.deferred.due(self._publish_clock)
@@ -149,8 +149,13 @@ class SimNode(Node):
             clock.set_ros_time_override(
                 Time(seconds=c.sec, nanoseconds=c.nanosec, clock_type=ClockType.ROS_TIME))
 
-    def _on_command(self, msg: Float64MultiArray) -> None:
-        self.core.on_command(msg.layout.dim[0].label if msg.layout.dim else "", msg.data)
+    def _on_command(self, raw: bytes) -> None:
+        try:
+            command = read_command(raw)
+        except ValueError as exc:
+            self.core.refuse(f"not a readable std_msgs/Float64MultiArray: {exc}")
+            return
+        self.core.on_command(command.label, command.data)
 
     def diagnostics(self) -> DiagnosticStatus:
         """The simulator's health as one DiagnosticStatus (refilled by the next call)."""

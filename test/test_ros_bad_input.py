@@ -45,6 +45,11 @@ def bad_trajectories():
     yield JointTrajectory(joint_names=JOINTS, points=[pt([0.0] * 7, 1, velocities=[0.0])])
 
 
+#: serialized bytes no JointState or Float64MultiArray has: truncated, a count past the end
+UNREADABLE = (b"\x00\x01\x00\x00" + b"\xff" * 12,
+              b"\x00\x01\x00\x00" + bytes(8) + b"\xff\xff\xff\x7f")
+
+
 def test_bad_messages_on_every_topic_leave_the_nodes_up_and_tracking(system):
     n = system.probe.node
     state_pub = n.create_publisher(JointState, "/joint_states", 10)
@@ -63,6 +68,12 @@ def test_bad_messages_on_every_topic_leave_the_nodes_up_and_tracking(system):
             system.probe.spin_for(0.01)
         for data in ([], [1.0] * 3, [math.nan] * 7, [0.0] * 6 + [math.inf], [1.0] * 70):
             cmd_pub.publish(probe_command(data))
+            system.probe.spin_for(0.01)
+        # bytes that are no message of the topic's type (read as CDR bytes by both nodes; a
+        # typed reader such as the probe's drops them unseen)
+        for raw in UNREADABLE:
+            state_pub.publish(raw)
+            cmd_pub.publish(raw)
             system.probe.spin_for(0.01)
     # a 10,000-point trajectory is valid: it is accepted and followed (back to Q0 at the end)
     huge = JointTrajectory(joint_names=JOINTS)
@@ -94,7 +105,8 @@ def test_bad_messages_on_every_topic_leave_the_nodes_up_and_tracking(system):
     assert "older than the last one" in ctl  # stamp-0 garbage did not restart the reference
     for why in ("lacks joints", "non-finite position", "positions, ", "names a joint twice",
                 "unknown joint names", "duplicate joint names", "strictly increasing",
-                "no joint names", "no points"):
+                "no joint names", "no points", "not a readable sensor_msgs/JointState"):
         assert why in ctl, why
     sim = system.procs[0].output()
     assert "command rejected, not applied" in sim
+    assert "not a readable std_msgs/Float64MultiArray" in sim

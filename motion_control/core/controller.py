@@ -383,6 +383,12 @@ class ControllerCore:
         return np.clip(tau, self.loop.lower, self.loop.upper)
 
     # ------------------------------------------------------------------ state -> command
+    def refuse_state(self, reason: str) -> None:
+        """A state that could not be read at all (``reason`` says why): counted and logged
+        (throttled) as a refused state; no command."""
+        self.stats["states_rejected"] += 1
+        self._bad_input.warn(f"state rejected, no command: {reason}")
+
     def state_vectors(self, names: Sequence[str], position, velocity
                       ) -> tuple[np.ndarray, np.ndarray]:
         """(q, q̇) in model order from a JointState's names, positions and velocities (any

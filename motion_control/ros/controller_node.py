@@ -10,6 +10,7 @@ from collections import deque
 from typing import Any, NamedTuple
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import SetParametersResult
@@ -32,13 +33,13 @@ from motion_control.core.errors import MotionControlError
 from motion_control.core.model import RobotModel
 from motion_control.core.robots import BUILTIN_ROBOTS
 from motion_control.core.warm import load as load_kernels
+from motion_control.ros.cdr import JointStateReader, command_bytes
 from motion_control.ros.follow_action import FollowJointTrajectoryServer
 from motion_control.ros.messages import (
     DiagnosticsMessage,
     digest,
     pose_to_se3,
     se3_to_pose,
-    stamp_to_ns,
     stamp_to_sec,
     task_points,
     trajectory_points,
@@ -124,7 +125,10 @@ class ControllerNode(Node):
                                         self.model.name)
         self._status_pub = self.create_publisher(DiagnosticStatus, "~/trajectory_status",
                                                  STATUS_QOS)
-        self.create_subscription(JointState, "joint_states", self._on_state, 10)
+        # the state as CDR bytes (cdr): rclpy's conversion of each message was the larger part
+        # of the loop's cost
+        self._states = JointStateReader()
+        self.create_subscription(JointState, "joint_states", self._on_state, 10, raw=True)
         self.create_subscription(JointTrajectory, "~/joint_trajectory", self._on_trajectory, 10)
         self.create_subscription(MultiDOFJointTrajectory, "~/task_trajectory",
                                  self._on_task_trajectory, 10)
@@ -139,9 +143,7 @@ class ControllerNode(Node):
         self._monitored: Answered | None = None  # what the next monitor publish reports
         self.create_timer(1.0, lambda: self.deferred.due(self._publish_diagnostics),
                           clock=steady)
-        self._cmd = Float64MultiArray()
-        self._answer = MultiArrayDimension(label="", size=n, stride=n)
-        self._cmd.layout.dim = [self._answer]
+        self._cmd = b""  # the last command's bytes (cdr.command_bytes), sent again on a re-offer
         self._safe_cmd = Float64MultiArray()
         self._safe_cmd.layout.dim = [MultiArrayDimension(label=SAFE_LABEL, size=n, stride=n)]
         self._ref_msg, self._err_msg = JointState(name=names), JointState(name=names)
@@ -208,18 +210,25 @@ class ControllerNode(Node):
         timing = self.core.timing
         timing.parameter_ms_max = max(timing.parameter_ms_max, (time.perf_counter() - t0) * 1e3)
 
-    def _on_state(self, msg: JointState) -> None:
+    def _on_state(self, raw: bytes) -> None:
         t0 = time.perf_counter()
-        stamp = msg.header.stamp
         core = self.core
-        command = core.on_state(msg.name, msg.position, msg.velocity, stamp_to_sec(stamp))
+        try:
+            state = self._states.read(raw)
+        except ValueError as exc:
+            core.refuse_state(f"not a readable sensor_msgs/JointState: {exc}")
+            return
+        sec, nanosec = state.sec, state.nanosec
+        command = core.on_state(state.name, state.position, state.velocity,
+                                sec + nanosec * 1e-9)
         if command is None:
             return
         if core.resend:  # the same answer again: it names that state
             self._cmd_pub.publish(self._cmd)
             return
-        self._cmd.data = command.tolist()
-        self._answer.label = f"{ANSWER_LABEL}{stamp_to_ns(stamp)}"
+        n = len(command)
+        self._cmd = command_bytes(f"{ANSWER_LABEL}{sec * 1_000_000_000 + nanosec}", n, n,
+                                  command)
         t_pub = time.perf_counter()
         self._cmd_pub.publish(self._cmd)
         self._t_answered = time.perf_counter()
@@ -230,7 +239,8 @@ class ControllerNode(Node):
             law = core.law
             task = law.space == "task"
             self._monitored = Answered(
-                stamp, law, core.q, core.v, core.q_d, core.v_d, core.a_d, core.tau,
+                Time(sec=sec, nanosec=nanosec), law, core.q, core.v, core.q_d, core.v_d,
+                core.a_d, core.tau,
                 law.error.copy() if task else None, law.error_rate.copy() if task else None)
             self.deferred.due(self._publish_monitor)
         if core.goal is not None:

@@ -243,8 +243,9 @@ class System:
         return np.array([s.position[list(s.name).index(j)] for j in JOINTS])
 
     def send(self, positions, times, velocities=None, joints=JOINTS) -> float:
-        """Publish a trajectory until the controller takes it; the sim time at which its
-        reference started to move (deadlines count from there, not from the first try)."""
+        """Publish a trajectory until the controller takes it; the sim time at which it
+        started (deadlines count from there, not from the first try): its end as the controller
+        answers it ("until t = ..."), less its duration."""
         msg = JointTrajectory(joint_names=list(joints))
         for i, (p, t) in enumerate(zip(positions, times, strict=True)):
             pt = JointTrajectoryPoint(positions=[float(x) for x in p],
@@ -260,18 +261,17 @@ class System:
         from motion_control.cli.send_trajectory import send
 
         self.probe.wait_for(lambda: bool(self.references), 20, "the controller's reference")
-        before = list(self.references[-1].position)
-        sent_at = self.sim_time()
         answer = send(self.probe.node, lambda t: self.probe.executor.spin_once(timeout_sec=t),
                       msg, "joint_trajectory", wait=20)
         assert answer.level == answer.OK, f"the trajectory was refused: {answer.message}"
-
-        def moved():
-            return next((stamp(r) for r in self.references
-                         if stamp(r) >= sent_at and list(r.position) != before), None)
-
-        self.probe.wait_for(lambda: moved() is not None, 5.0, "the reference to move")
-        return moved()
+        # Dated by the first reference seen to move, a trajectory sent right after a safe hold
+        # ended was dated up to 1.2 s early (the hold's end moved the reference first), and a
+        # test judged the arm at rest 0.3 s after the trajectory's end instead of 1.5 s
+        end = float(answer.message.rsplit("until t = ", 1)[1].split()[0])
+        start = end - float(times[-1])
+        self.probe.wait_for(lambda: stamp(self.references[-1]) >= start, 5.0,
+                            "a reference of the trajectory")
+        return start
 
     def set_params(self, **values):
         req = SetParameters.Request()

@@ -120,10 +120,10 @@ class SimNode(Node):
     def _publish_state(self, reoffer: bool = False) -> None:
         q, v, tau = self.world.state_lists()
         sec, nanosec = divmod(self.world.time_ns, 1_000_000_000)
-        zeros = self._zeros_held
-        # first: the controller is waiting for it
-        self._state_pub.publish(self._state.write(sec, nanosec, q + self._held_q, v + zeros,
-                                                  tau + zeros))
+        if self._held_q:  # held joints (the panda's fingers) after the world's joints
+            zeros = self._zeros_held
+            q, v, tau = q + self._held_q, v + zeros, tau + zeros
+        self._state_pub.publish(self._state.write(sec, nanosec, q, v, tau))  # first: it is awaited
         self.core.offered(reoffer)
         if self.publish_clock and not reoffer and self.world.steps % self.clock_every == 0:
             clock = self._clock_msg.clock

@@ -31,7 +31,6 @@ import numpy as np
 CDR_LE = b"\x00\x01\x00\x00"
 _U32 = struct.Struct("<I")
 _STAMP = struct.Struct("<iI")
-_DIM_TAIL = struct.Struct("<III")  # size, stride; then data_offset
 _LITTLE = sys.byteorder == "little"
 
 
@@ -93,11 +92,12 @@ class StateFields(NamedTuple):
 
 
 class JointStateReader:
-    """Reads StateFields from a JointState's CDR bytes. The names are decoded once per
-    distinct name block: a sender's names come with every state, the same each time."""
+    """Reads StateFields from a JointState's CDR bytes. The frame_id and names are decoded once
+    per distinct block of them: a sender's come with every state, the same each time (the
+    block is self-delimiting, its lengths in it, so equal bytes are equal fields)."""
 
     def __init__(self) -> None:
-        self._names_raw = b""
+        self._head = b""  # the bytes of frame_id and names last decoded (from byte 12)
         self._names: list[str] = []
 
     def __repr__(self) -> str:
@@ -110,20 +110,19 @@ class JointStateReader:
         if len(raw) < 12:
             raise ValueError(f"truncated in the stamp ({len(raw)} bytes)")
         sec, nanosec = _STAMP.unpack_from(raw, 4)
-        _, p = _string(raw, 12)  # header.frame_id
-        p0 = _align(p, 4)
-        known = self._names_raw
-        if known and raw[p0:p0 + len(known)] == known:
-            names, p = self._names, p0 + len(known)
+        head = self._head
+        if head and raw[12:12 + len(head)] == head:
+            names, p = self._names, 12 + len(head)
         else:
-            count, p = _u32(raw, p0)
+            _, p = _string(raw, 12)  # header.frame_id
+            count, p = _u32(raw, p)
             if count > len(raw):
                 raise ValueError(f"{count} names cannot fit in {len(raw)} bytes")
             names = []
             for _ in range(count):
                 s, p = _string(raw, p)
                 names.append(s)
-            self._names_raw, self._names = raw[p0:p], names
+            self._head, self._names = raw[12:p], names
         position, p = _doubles(raw, p)
         velocity, p = _doubles(raw, p)
         return StateFields(sec, nanosec, names, position, velocity)
@@ -189,26 +188,36 @@ class CommandFields(NamedTuple):
 
 def read_command(raw: bytes) -> CommandFields:
     """The fields of raw (a serialized std_msgs/Float64MultiArray): the data as an
-    array('d'); ValueError if malformed."""
+    array('d'); ValueError if malformed. (Offsets kept 4-aligned inline: this runs on every
+    step, before the sim steps.)"""
     if not _encoded(raw):
         return _command_by_rclpy(raw)
-    dims, p = _u32(raw, 4)
-    if 12 * dims > len(raw):
-        raise ValueError(f"{dims} dimensions cannot fit in {len(raw)} bytes")
-    label = ""
-    for i in range(dims):
-        s, p = _string(raw, p)
+    n = len(raw)
+    dims = _U32.unpack_from(raw, 4)[0]
+    if 12 * dims > n:
+        raise ValueError(f"{dims} dimensions cannot fit in {n} bytes")
+    label, p = "", 8
+    for i in range(dims):  # each: label (a string), size, stride
+        if p + 4 > n:
+            raise ValueError(f"truncated at byte {p} of {n}")
+        end = p + 4 + _U32.unpack_from(raw, p)[0]
+        if end > n:
+            raise ValueError(f"a label at byte {p} runs past the end ({n} bytes)")
         if i == 0:
-            label = s
-        _, p = _u32(raw, p)  # size
-        _, p = _u32(raw, p)  # stride
-    _, p = _u32(raw, p)  # data_offset
-    count, p = _u32(raw, p)
+            try:
+                label = raw[p + 4:max(end - 1, p + 4)].decode()
+            except UnicodeDecodeError as exc:
+                raise ValueError(f"the label is not UTF-8 ({exc.reason})") from None
+        p = end + (-end % 4) + 8
+    if p + 8 > n:  # data_offset, then the data's count
+        raise ValueError(f"truncated at byte {p} of {n}")
+    count = _U32.unpack_from(raw, p + 4)[0]
+    p += 8
     if count:
-        p = _align(p, 8)
+        p += -(p - 4) % 8
     end = p + 8 * count
-    if end > len(raw):
-        raise ValueError(f"{count} float64 at byte {p} run past the end ({len(raw)} bytes)")
+    if end > n:
+        raise ValueError(f"{count} float64 at byte {p} run past the end ({n} bytes)")
     data = array.array("d")
     data.frombytes(raw[p:end])
     return CommandFields(label, data)
@@ -226,18 +235,34 @@ def _command_by_rclpy(raw: bytes) -> CommandFields:
     return CommandFields(m.layout.dim[0].label if m.layout.dim else "", m.data)
 
 
+#: (label bytes, floats) -> the Struct of a one-dimension Float64MultiArray of those lengths
+_COMMANDS: dict[tuple[int, int], struct.Struct] = {}
+
+
+def _command_struct(label_len: int, k: int) -> struct.Struct:
+    """The layout of a one-dimension Float64MultiArray with a label of label_len bytes and k
+    floats: header, dims (1), the label's length and bytes, its NUL and padding to 4, size,
+    stride, data_offset, the count, padding to 8 when k > 0, the floats."""
+    layout = _COMMANDS.get((label_len, k))
+    if layout is None:
+        after_label = 12 + label_len + 1
+        pad = -(after_label - 4) % 4
+        p = after_label + pad + 16
+        pad8 = -(p - 4) % 8 if k else 0
+        layout = struct.Struct(f"<4sII{label_len}s{1 + pad}xIIII{pad8}x{k}d")
+        if len(_COMMANDS) > 64:
+            _COMMANDS.clear()
+        _COMMANDS[(label_len, k)] = layout
+    return layout
+
+
 def command_bytes(label: str, size: int, stride: int, data: np.ndarray) -> bytes:
     """A Float64MultiArray of one dimension (label, size, stride), data_offset 0 and data
-    ((k,) float64), as bytes."""
+    ((k,) float64), as bytes, packed in one call."""
     b = label.encode()
-    head = 4 + 4 + 4 + len(b) + 1
-    pad = -(head - 4) % 4
-    p = head + pad + 12 + 4  # size, stride, data_offset; the data's count
-    k = len(data)
-    pad8 = -(p - 4) % 8 if k else 0
-    return b"".join((CDR_LE, _U32.pack(1), _U32.pack(len(b) + 1), b, bytes(1 + pad),
-                     _DIM_TAIL.pack(size, stride, 0), _U32.pack(k), bytes(pad8),
-                     np.ascontiguousarray(data, dtype="<f8").tobytes()))
+    values = data.tolist()
+    return _command_struct(len(b), len(values)).pack(CDR_LE, 1, len(b) + 1, b, size, stride,
+                                                      0, len(values), *values)
 
 
 def _put_u32(buf: bytearray, x: int) -> None:

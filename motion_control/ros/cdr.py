@@ -128,15 +128,22 @@ class JointStateReader:
         return StateFields(sec, nanosec, names, position, velocity)
 
 
-def _state_by_rclpy(raw: bytes) -> StateFields:
-    """StateFields of bytes in an encoding other than plain little-endian CDR, by rclpy."""
+def _deserialize(raw: bytes, msg_type):
+    """raw as a message of msg_type, by rclpy (any encoding it knows); ValueError if it is none."""
     from rclpy.serialization import deserialize_message
-    from sensor_msgs.msg import JointState
 
     try:
-        m = deserialize_message(raw, JointState)
+        return deserialize_message(raw, msg_type)
     except Exception as exc:  # noqa: BLE001 - rclpy raises its own errors for bad bytes
-        raise ValueError(f"not a sensor_msgs/JointState ({exc})") from None
+        name = f"{msg_type.__module__.split('.')[0]}/{msg_type.__name__}"
+        raise ValueError(f"not a {name} ({exc})") from None
+
+
+def _state_by_rclpy(raw: bytes) -> StateFields:
+    """StateFields of bytes in an encoding other than plain little-endian CDR, by rclpy."""
+    from sensor_msgs.msg import JointState
+
+    m = _deserialize(raw, JointState)
     return StateFields(m.header.stamp.sec, m.header.stamp.nanosec, list(m.name), m.position,
                        m.velocity)
 
@@ -161,7 +168,6 @@ class JointStateWriter:
             head.extend(bytes(8 * n))
         self._buf = head
         self._arrays = struct.Struct(f"<{n}d")
-        self.names = list(names)
 
     def __repr__(self) -> str:
         return f"JointStateWriter({self.n} joints, {len(self._buf)} bytes)"
@@ -225,13 +231,9 @@ def read_command(raw: bytes) -> CommandFields:
 
 def _command_by_rclpy(raw: bytes) -> CommandFields:
     """CommandFields of bytes in an encoding other than plain little-endian CDR, by rclpy."""
-    from rclpy.serialization import deserialize_message
     from std_msgs.msg import Float64MultiArray
 
-    try:
-        m = deserialize_message(raw, Float64MultiArray)
-    except Exception as exc:  # noqa: BLE001 - rclpy raises its own errors for bad bytes
-        raise ValueError(f"not a std_msgs/Float64MultiArray ({exc})") from None
+    m = _deserialize(raw, Float64MultiArray)
     return CommandFields(m.layout.dim[0].label if m.layout.dim else "", m.data)
 
 

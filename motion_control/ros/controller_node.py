@@ -40,6 +40,7 @@ from motion_control.ros.messages import (
     digest,
     pose_to_se3,
     se3_to_pose,
+    stamp_to_ns,
     stamp_to_sec,
     task_points,
     trajectory_points,
@@ -218,17 +219,15 @@ class ControllerNode(Node):
         except ValueError as exc:
             core.refuse_state(f"not a readable sensor_msgs/JointState: {exc}")
             return
-        sec, nanosec = state.sec, state.nanosec
         command = core.on_state(state.name, state.position, state.velocity,
-                                sec + nanosec * 1e-9)
+                                stamp_to_sec(state))
         if command is None:
             return
         if core.resend:  # the same answer again: it names that state
             self._cmd_pub.publish(self._cmd)
             return
         n = len(command)
-        self._cmd = command_bytes(f"{ANSWER_LABEL}{sec * 1_000_000_000 + nanosec}", n, n,
-                                  command)
+        self._cmd = command_bytes(f"{ANSWER_LABEL}{stamp_to_ns(state)}", n, n, command)
         t_pub = time.perf_counter()
         self._cmd_pub.publish(self._cmd)
         self._t_answered = time.perf_counter()
@@ -239,7 +238,7 @@ class ControllerNode(Node):
             law = core.law
             task = law.space == "task"
             self._monitored = Answered(
-                Time(sec=sec, nanosec=nanosec), law, core.q, core.v, core.q_d, core.v_d,
+                Time(sec=state.sec, nanosec=state.nanosec), law, core.q, core.v, core.q_d, core.v_d,
                 core.a_d, core.tau,
                 law.error.copy() if task else None, law.error_rate.copy() if task else None)
             self.deferred.due(self._publish_monitor)

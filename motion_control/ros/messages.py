@@ -17,12 +17,14 @@ from motion_control.core.trajectory import Point
 
 
 def stamp_to_sec(stamp: Time | Duration) -> float:
-    """A builtin_interfaces/Time (or Duration) as seconds."""
+    """A builtin_interfaces/Time (or Duration, or anything with ``sec`` and ``nanosec``, such as
+    cdr.StateFields) as seconds."""
     return stamp.sec + stamp.nanosec * 1e-9
 
 
 def stamp_to_ns(stamp: Time) -> int:
-    """A builtin_interfaces/Time as integer nanoseconds (exact: the lockstep answer label)."""
+    """A builtin_interfaces/Time (or anything with ``sec`` and ``nanosec``, such as
+    cdr.StateFields) as integer nanoseconds (exact: the lockstep answer label)."""
     return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 

@@ -130,26 +130,41 @@ def test_big_endian_bytes_are_read_by_rclpy():
 @pytest.mark.parametrize("kind", ["state", "command"])
 def test_cut_or_corrupt_bytes_raise_value_error(kind):
     """Every cut short of the last field read, and counts or lengths past the end, raise
-    ValueError (the nodes refuse it, naming it); never an IndexError or garbage."""
+    ValueError (the nodes refuse it, naming it); never an IndexError or garbage: bytes read
+    at all are read as rclpy reads them."""
     if kind == "state":
         m = JointState(name=["j1", "joint_2"], position=[1.0, 2.0], velocity=[3.0, 4.0])
-        raw, read = serialize_message(m), JointStateReader().read
+        raw, read, msg_type = serialize_message(m), JointStateReader().read, JointState
         needed = raw.index(struct.pack("<d", 4.0)) + 8  # the reader stops after velocity
+
+        def fields(x):
+            return (x.header.stamp.sec, x.header.stamp.nanosec, list(x.name),
+                    x.position.tolist(), x.velocity.tolist())
     else:
         c = Float64MultiArray(data=[1.0, 2.0])
         c.layout.dim = [MultiArrayDimension(label="answer:12", size=2, stride=2)]
-        raw, read = serialize_message(c), read_command
+        raw, read, msg_type = serialize_message(c), read_command, Float64MultiArray
         needed = len(raw)
+
+        def fields(x):
+            return (x.layout.dim[0].label, x.data.tolist())
     assert read(raw[:needed])  # the whole of it reads
     for cut in range(needed):
         with pytest.raises(ValueError):
             read(raw[:cut])
+    refused = 0
     for at in range(4, needed - 3, 4):  # each aligned word as a huge count or length
         bad = raw[:at] + b"\xff\xff\xff\x7f" + raw[at + 4:]
         try:
-            read(bad)
+            got = read(bad)
         except ValueError:
-            continue  # refused; or the word was a value (a stamp, a size), read as it is
+            refused += 1
+            continue
+        # the word was a value (a stamp, a size, part of a float): read as rclpy reads it
+        ours = [x.tolist() if hasattr(x, "tolist") else x for x in got]
+        # (compared as reprs: exact for floats, and a NaN the word made equals its twin)
+        assert repr(tuple(ours)) == repr(fields(deserialize_message(bad, msg_type))), at
+    assert refused >= 3  # at least the lengths or counts of a string, the names or dims, data
 
 
 def test_a_name_that_is_not_utf8_raises_value_error():

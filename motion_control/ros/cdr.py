@@ -135,8 +135,7 @@ def _deserialize(raw: bytes, msg_type):
     try:
         return deserialize_message(raw, msg_type)
     except Exception as exc:  # noqa: BLE001 - rclpy raises its own errors for bad bytes
-        name = f"{msg_type.__module__.split('.')[0]}/{msg_type.__name__}"
-        raise ValueError(f"not a {name} ({exc})") from None
+        raise ValueError(f"rclpy cannot read it either ({exc})") from None
 
 
 def _state_by_rclpy(raw: bytes) -> StateFields:

@@ -45,9 +45,11 @@ def bad_trajectories():
     yield JointTrajectory(joint_names=JOINTS, points=[pt([0.0] * 7, 1, velocities=[0.0])])
 
 
-#: serialized bytes no JointState or Float64MultiArray has: truncated, a count past the end
+#: serialized bytes no JointState or Float64MultiArray has: truncated, a count past the end;
+#: and big-endian garbage, which the nodes hand to rclpy's reader
 UNREADABLE = (b"\x00\x01\x00\x00" + b"\xff" * 12,
-              b"\x00\x01\x00\x00" + bytes(8) + b"\xff\xff\xff\x7f")
+              b"\x00\x01\x00\x00" + bytes(8) + b"\xff\xff\xff\x7f",
+              b"\x00\x00\x00\x00" + b"\xff" * 12)
 
 
 def test_bad_messages_on_every_topic_leave_the_nodes_up_and_tracking(system):
@@ -105,8 +107,10 @@ def test_bad_messages_on_every_topic_leave_the_nodes_up_and_tracking(system):
     assert "older than the last one" in ctl  # stamp-0 garbage did not restart the reference
     for why in ("lacks joints", "non-finite position", "positions, ", "names a joint twice",
                 "unknown joint names", "duplicate joint names", "strictly increasing",
-                "no joint names", "no points", "not a readable sensor_msgs/JointState"):
+                "no joint names", "no points", "not a readable sensor_msgs/JointState",
+                "rclpy cannot read it either"):
         assert why in ctl, why
     sim = system.procs[0].output()
     assert "command rejected, not applied" in sim
     assert "not a readable std_msgs/Float64MultiArray" in sim
+    assert "rclpy cannot read it either" in sim

@@ -1,56 +1,133 @@
-"""Recording the controller's and the sim's topics during a 1 kHz lockstep run: messages lost
-(gaps in the 1 ms state stamps, commands vs states) and the loop rate with recording as a
-ratio to the loop rate without it, in the same run.
+"""Recording the default topics during a 1 kHz lockstep run (iiwa, two processes): the loop
+rate with a recorder as a ratio to the rate without it, and the messages the recorder lost.
 
-Run: python bench/bench_record.py [--seconds 5]
+Paired in one run: one sim and one controller run throughout, and windows alternate: alone,
+recorded, alone, ... (``--rounds`` recorded ones). For each, ``record`` (no topics: the
+package's) starts, the loop settles (discovery stalls a process for up to ~0.5 s), a window
+is measured, the recorder stops. Each ratio is the recorded window's rate over the mean of the
+alone windows before and after it, so the machine's swings between runs (the same loop 2.5x
+faster on one machine than another, ±15 % between runs on one) and its drift within one do
+not enter a ratio. Each bag is checked: every 1 ms state stamp from its first
+to its last, every command of those states, ``~/reference`` every ``monitor_every`` ms.
+
+Run: python bench/bench_record.py [--rounds 5] [--seconds 4] [-- RECORD ARGS...]
 """
 
 from __future__ import annotations
 
 import argparse
+import signal
+import statistics
+import subprocess
+import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
-from bench_ros_loop import lockstep
-from rclpy.serialization import deserialize_message
-from sensor_msgs.msg import JointState
+from bench_ros_loop import env, probe, start_nodes, terminate
 
 from motion_control.bag.reader import read_bag
 from motion_control.core import parameters
+from motion_control.core.controller import ANSWER_LABEL
+from motion_control.core.robots import config_dir
+from motion_control.ros.cdr import JointStateReader, read_command
+
+SETTLE = 3.0  # s after the recorder starts before its window: discovery and its stall
+
+
+def stamp_ns(state) -> int:
+    return state.sec * 10**9 + state.nanosec
+
+
+def lost(bag_dir: Path) -> dict[str, int]:
+    """What the bag misses: states between its first and last stamp, commands of the states
+    between its first and last command (each names its state in its label), and gaps in
+    ~/reference."""
+    bag = read_bag(bag_dir)
+    reader = JointStateReader()
+    stamps = np.unique([stamp_ns(reader.read(m.data)) for m in bag.on("/joint_states")])
+    steps = int((stamps[-1] - stamps[0]) // 1_000_000) + 1
+    answered = {int(label.removeprefix(ANSWER_LABEL)) for label in
+                (read_command(m.data).label for m in bag.on("/effort_controller/commands"))
+                if label.startswith(ANSWER_LABEL)}
+    every = parameters.defaults(parameters.NODE)["monitor_every"]
+    refs = np.unique([stamp_ns(reader.read(m.data))
+                      for m in bag.on("/motion_controller/reference")])
+    # from the first command recorded to the last (each topic's recording starts when
+    # discovery matches it: up to a second apart)
+    first, last = min(answered), max(answered)
+    return {"states": steps - len(stamps), "of": steps,
+            "commands": sum(1 for s in stamps if first <= s <= last and int(s) not in answered),
+            "reference gaps": int(np.sum(np.diff(refs) != every * 1_000_000))}
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--seconds", type=float, default=5.0)
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--seconds", type=float, default=4.0, help="s per window")
+    ap.add_argument("record_args", nargs="*", help="more arguments for record (after --)")
     args = ap.parse_args()
-    bare = lockstep(args.seconds, "events", [])
-    with tempfile.TemporaryDirectory() as tmp:
-        bag_dir = str(Path(tmp) / "bench_bag")
-        rec = lockstep(args.seconds, "events", [], record_to=bag_dir)
-        bag = read_bag(bag_dir)
-        stamps = np.array([s.header.stamp.sec * 10**9 + s.header.stamp.nanosec for s in
-                           (deserialize_message(m.data, JointState)
-                            for m in bag.on("/joint_states"))])
-        distinct = np.unique(stamps)
-        gaps = int(np.sum(np.diff(distinct) != 1_000_000))
-        expected_states = int((distinct[-1] - distinct[0]) // 1_000_000) + 1
-        ref_stamps = np.unique([r.header.stamp.sec * 10**9 + r.header.stamp.nanosec for r in
-                                (deserialize_message(m.data, JointState)
-                                 for m in bag.on("/motion_controller/reference"))])
-        # ~/reference on every monitor_every-th command (the default, 10: every 10 ms)
-        every = parameters.defaults(parameters.NODE)["monitor_every"]
-        ref_gaps = int(np.sum(np.diff(ref_stamps) != every * 1_000_000))
-        late = int((ref_stamps[0] - distinct[0]) // 1_000_000)
-        n_cmd = len(bag.on("/effort_controller/commands"))
-    print(f"lockstep without recording: {bare['rate']:.0f} it/s; with recording "
-          f"{rec['rate']:.0f} it/s: ratio {rec['rate'] / bare['rate']:.2f}")
-    print(f"recorded {len(bag.messages)} messages: /joint_states {len(distinct)} distinct stamps "
-          f"of {expected_states} steps ({expected_states - len(distinct)} lost, {gaps} gaps); "
-          f"~/reference {len(ref_stamps)} stamps (every {every} ms), {ref_gaps} gaps after the "
-          f"first; the first state "
-          f"and the first reference recorded are {abs(late)} steps apart (DDS discovery); "
-          f"commands {n_cmd}")
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    e = env()
+    nodes = start_nodes(["sim_bridge.node", "motion_control.ros.controller_node"],
+                        ["--params-file", str(config_dir() / "iiwa.yaml")], e)
+    seen: list[tuple[float, int]] = []
+
+    def on_diag(m) -> None:
+        for st in m.status:
+            if "motion_controller:" in st.name:
+                states = {kv.key: kv.value for kv in st.values}["states"]
+                seen.append((time.monotonic(), int(states)))
+
+    rows = []
+    try:
+        with probe(e, "bench") as (node, ex), tempfile.TemporaryDirectory() as tmp:
+            node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
+
+            def spin(seconds: float) -> None:
+                end = time.monotonic() + seconds
+                while time.monotonic() < end:
+                    ex.spin_once(timeout_sec=0.05)
+
+            def window() -> float:
+                k = len(seen)
+                spin(args.seconds)
+                (t0, n0), (t1, n1) = seen[k], seen[-1]
+                return (n1 - n0) / (t1 - t0)
+
+            end = time.monotonic() + 60
+            while (not seen or seen[-1][1] < 1000) and time.monotonic() < end:
+                ex.spin_once(timeout_sec=0.1)
+            spin(2.0)
+            alone = [window()]
+            for r in range(args.rounds):
+                bag = Path(tmp) / f"round{r}"
+                rec = subprocess.Popen([sys.executable, "-m", "motion_control.cli.record", "-o",
+                                        str(bag), "--quiet", *args.record_args], env=e,
+                                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                spin(SETTLE)
+                recorded = window()
+                rec.send_signal(signal.SIGINT)
+                rec.wait(60)
+                spin(1.0)
+                alone.append(window())
+                base = (alone[-2] + alone[-1]) / 2
+                rows.append((base, recorded, lost(bag)))
+                print(f"round {r + 1}: alone {alone[-2]:6.0f} before, {alone[-1]:6.0f} after, "
+                      f"recorded {recorded:6.0f} it/s: ratio {recorded / base:.2f}; "
+                      f"lost {rows[-1][2]}", flush=True)
+    finally:
+        terminate(list(reversed(nodes)), signal.SIGINT, 20)
+    ratios = [b / a for a, b, _ in rows]
+    print(f"recording / alone, {len(rows)} paired windows of {args.seconds:.0f} s: median "
+          f"{statistics.median(ratios):.2f} (min {min(ratios):.2f}, max {max(ratios):.2f}); "
+          f"alone median {statistics.median(a for a, _, _ in rows):.0f} it/s; lost in all bags: "
+          f"{sum(x['states'] for *_, x in rows)} states of {sum(x['of'] for *_, x in rows)}, "
+          f"{sum(x['commands'] for *_, x in rows)} commands, "
+          f"{sum(x['reference gaps'] for *_, x in rows)} reference gaps")
 
 
 if __name__ == "__main__":

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import os
 import signal
 import subprocess
 import time
@@ -149,6 +150,128 @@ def test_record_stops_cleanly_on_sigint_and_loses_nothing(tmp_path):
     assert_clean_exit(rec, code, rec.output())
     assert recorded_numbers(out) == list(range(2000))  # every one, in order
     check_bag(out)
+
+
+def test_record_stores_the_publishers_time_as_publish_time(tmp_path):
+    """Issue 12: the recorder takes in batches, with each message's info, so a message's
+    publish time is the writer's source timestamp: the very stamp another reader (here, the
+    probe's own subscription) is handed with the same message. Before, it was the time the
+    recorder's callback ran. The log time, the middleware's reception, is not before it."""
+    domain = fresh_domain()
+    probe = Probe(domain)
+    pub = numbered_publisher(probe)
+    sources: dict[int, int] = {}
+
+    def on_number(msg, info) -> None:
+        sources[int(msg.data[0])] = info["source_timestamp"]
+
+    probe.node.create_subscription(Float64MultiArray, "/numbers", on_number, 1000)
+    out = tmp_path / "times"
+    rec = start_recorder(tmp_path, domain, out)
+    try:
+        probe.wait_for(lambda: pub.get_subscription_count() > 1, 30, "the recorder")
+        probe.spin_for(0.5)
+        publish_numbers(probe, pub, 0, 300)
+        probe.wait_for(lambda: len(sources) == 300, 10, "the probe's 300 numbers")
+        probe.spin_for(0.5)
+        code = rec.stop(signal.SIGINT)
+    finally:
+        rec.stop()
+        probe.close()
+    assert_clean_exit(rec, code, rec.output())
+    msgs = read_bag(out).on("/numbers")
+    numbers = [int(deserialize_message(m.data, Float64MultiArray).data[0]) for m in msgs]
+    assert numbers == list(range(300))
+    assert [m.publish_time for m in msgs] == [sources[k] for k in numbers]
+    assert all(m.log_time >= m.publish_time for m in msgs)
+    check_bag(out)
+
+
+def _policies(pid: int) -> dict[str, int]:
+    """Each thread's scheduling policy (``/proc``'s field 41) by thread name, the main thread
+    as "main"."""
+    out = {}
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        with open(f"/proc/{pid}/task/{tid}/stat") as f:
+            text = f.read()
+        name = "main" if int(tid) == pid else text[text.index("(") + 1:text.rindex(")")]
+        out[name] = int(text[text.rindex(")") + 2:].split()[38])
+    return out
+
+
+def test_record_priority_idle_lowers_the_recording_loop_only_and_still_records_all(tmp_path):
+    """``--priority idle``: the recording loop (the main thread) at SCHED_IDLE, the
+    middleware's threads (started before) at SCHED_OTHER; every message recorded, and a clean
+    stop. The default leaves every thread at SCHED_OTHER."""
+    domain = fresh_domain()
+    probe = Probe(domain)
+    pub = numbered_publisher(probe)
+    out = tmp_path / "idle"
+    rec = Proc("record", ["-o", str(out), "--quiet", "--priority", "idle", "/numbers"], domain,
+               tmp_path)
+    plain = Proc("record", ["-o", str(tmp_path / "plain"), "--quiet", "/numbers"], domain,
+                 tmp_path)
+    try:
+        probe.wait_for(lambda: pub.get_subscription_count() > 1, 30, "both recorders")
+        probe.spin_for(0.5)
+        idle, normal = _policies(rec.popen.pid), _policies(plain.popen.pid)
+        publish_numbers(probe, pub, 0, 1000)
+        probe.spin_for(0.5)
+        code = rec.stop(signal.SIGINT)
+    finally:
+        rec.stop()
+        plain.stop()
+        probe.close()
+    assert idle.pop("main") == os.SCHED_IDLE, idle
+    assert idle and set(idle.values()) == {os.SCHED_OTHER}, idle  # the middleware's threads
+    assert set(normal.values()) == {os.SCHED_OTHER}, normal
+    assert_clean_exit(rec, code, rec.output())
+    assert recorded_numbers(out) == list(range(1000))
+
+
+def test_a_recorder_that_falls_behind_by_a_whole_queue_says_so(capsys, tmp_path):
+    """The recorder's queues hold DEPTH messages each between two takes; more than that and
+    the oldest go (keep-last). A take that finds a queue full says that messages may be lost,
+    once per topic, and records the newest DEPTH. (The real Recorder on a node of this
+    process, nothing spun; the publisher in the same process.)"""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.node import Node
+
+    from motion_control.cli import record
+
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=fresh_domain())
+    node = Node("recorder", context=ctx)
+    capsys.readouterr()  # what came before
+    try:
+        with BagWriter(tmp_path / "behind") as writer:
+            rec = record.Recorder(node, writer, ["/numbers"])
+            pub = node.create_publisher(Float64MultiArray, "/numbers", 10)
+            end = time.monotonic() + 10  # matched when a first message comes through
+            while not rec.counts.get("/numbers") and time.monotonic() < end:
+                rec.discover()
+                pub.publish(Float64MultiArray(data=[-2.0]))
+                time.sleep(0.05)
+                rec.take()
+            assert rec.counts.get("/numbers"), "the recorder never matched the publisher"
+            extra = 50
+            for k in range(record.DEPTH + extra):
+                pub.publish(Float64MultiArray(data=[float(k)]))
+            time.sleep(0.2)
+            assert rec.take() == record.DEPTH
+            assert rec.full == {"/numbers": 1}
+            pub.publish(Float64MultiArray(data=[-1.0]))
+            time.sleep(0.2)
+            assert rec.take() == 1  # not full: no second warning
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    err = capsys.readouterr().err
+    assert err.count("its queue of 5000 messages was full") == 1, err
+    assert "fell behind" in err
+    got = [k for k in recorded_numbers(tmp_path / "behind") if k != -2]
+    assert got == [*range(extra, record.DEPTH + extra), -1]  # the newest DEPTH, in order
 
 
 def test_recorder_killed_mid_run_keeps_all_but_the_last_chunk(tmp_path):

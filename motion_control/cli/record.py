@@ -4,14 +4,21 @@
   record -a --max-duration 10
   record                      # the controller's and the sim's topics
 
-Subscribes as serialized messages (nothing is deserialized), so it keeps up at 1 kHz. A line
-on stderr shows the count per topic. Ctrl-C or SIGTERM finish the bag cleanly; after a
-SIGKILL the bag reads up to its last complete chunk.
+Subscribes as serialized messages (nothing is deserialized) and takes them in batches: no
+executor wakes for each message; every 10 ms the recording loop takes what each topic's
+reader holds, with its message info (the publish time stored is the publisher's). Between
+takes the middleware keeps up to 5,000 messages per topic; a take that finds a queue full says
+that older messages may be lost. ``--priority idle`` runs the recording loop at SCHED_IDLE,
+on a core nothing else wants (the middleware's threads keep their priority): a control loop on
+the same machine keeps more of its rate, but on a machine kept busy the recorder falls behind
+and is as slow to stop. A line on stderr shows the count per topic. Ctrl-C or SIGTERM finish
+the bag cleanly; after a SIGKILL the bag reads up to its last complete chunk.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from datetime import datetime
@@ -34,20 +41,26 @@ DEFAULT_TOPICS = {
     "/parameter_events": "rcl_interfaces/msg/ParameterEvent",
 }
 HIDDEN = ("/rosout",)
+TAKE_PERIOD = 0.01  # s between two takes of every topic's queue
+#: messages a topic's reader queue holds between takes (5 s at 1 kHz): Fast DDS keeps at most
+#: 5,000 samples in a reader whatever depth is asked for (a depth of 10,000 kept 5,000)
+DEPTH = 5_000
 
 
 class Recorder:
-    """Subscribes (raw) to topics as their types become known, and writes them to a bag."""
+    """Subscribes (raw) to topics as their types become known; ``take()`` writes what they hold.
 
-    def __init__(self, node, writer, topics: list[str] | None, with_info: bool = False) -> None:
-        """``with_info``: take publish times from message info (SingleThreadedExecutor only;
-        rclpy's EventsExecutor cannot deliver it, so there publish time = receive time)."""
+    The subscriptions are taken from directly, so ``node`` must not be spun by an executor
+    (an executor would hand the messages to the subscriptions' callbacks, which drop them).
+    """
+
+    def __init__(self, node, writer, topics: list[str] | None) -> None:
         self.node = node
         self.writer = writer
         self.wanted = topics  # None: all
-        self.with_info = with_info
         self.subs: dict[str, object] = {}
         self.counts: dict[str, int] = {}
+        self.full: dict[str, int] = {}  # topic -> takes that found its queue full
         self.t0 = time.monotonic()  # when recording began: each topic's start is told from it
 
     def discover(self) -> None:
@@ -80,32 +93,64 @@ class Recorder:
             reliable = all(q["reliability"] == "reliable" for q in offered) if offered else True
             latched = bool(offered) and all(q["durability"] == "transient_local"
                                             for q in offered)
-            qos = QoSProfile(depth=1000,
+            qos = QoSProfile(depth=DEPTH,
                              reliability=ReliabilityPolicy.RELIABLE if reliable
                              else ReliabilityPolicy.BEST_EFFORT,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
                              else DurabilityPolicy.VOLATILE)
             self.counts[name] = 0
-            if self.with_info:
-                def callback(data, info, t=name):
-                    self._on(t, data, info.get("received_timestamp"),
-                             info.get("source_timestamp"))
-            else:
-                def callback(data, t=name):
-                    self._on(t, data, None, None)
-            self.subs[name] = self.node.create_subscription(msg_class, name, callback, qos,
+            self.subs[name] = self.node.create_subscription(msg_class, name, _unused, qos,
                                                             raw=True)
 
-    def _on(self, topic: str, data: bytes, recv: int | None, sent: int | None) -> None:
-        recv = recv or time.time_ns()
-        self.writer.write(topic, data, recv, sent or recv)
-        if not self.counts[topic]:  # the first message: say when this topic's record starts
-            print(f"[record] {topic}: recording from +{time.monotonic() - self.t0:.2f} s",
-                  file=sys.stderr, flush=True)
-        self.counts[topic] += 1
+    def take(self) -> int:
+        """Write every message the topics' queues hold (receive time as log time, the
+        publisher's source time as publish time); return how many."""
+        total = 0
+        for topic, sub in self.subs.items():
+            if sub is None:
+                continue
+            n = 0
+            with sub.handle:
+                while (got := sub.handle.take_message(sub.msg_type, True)) is not None:
+                    data, info = got
+                    recv = info.get("received_timestamp") or time.time_ns()
+                    self.writer.write(topic, data, recv, info.get("source_timestamp") or recv)
+                    n += 1
+            if not n:
+                continue
+            if not self.counts[topic]:  # the first message: say when this topic's record starts
+                print(f"[record] {topic}: recording from +{time.monotonic() - self.t0:.2f} s",
+                      file=sys.stderr, flush=True)
+            if n >= DEPTH:
+                self.full[topic] = self.full.get(topic, 0) + 1
+                if self.full[topic] == 1:
+                    print(f"\n[record] {topic}: its queue of {DEPTH} messages was full: older "
+                          "messages may be lost (the recorder fell behind: record fewer topics, "
+                          "or without --priority idle on a machine this busy)", file=sys.stderr,
+                          flush=True)
+            self.counts[topic] += n
+            total += n
+        return total
 
     def progress(self) -> str:
         return "  ".join(f"{t}: {c}" for t, c in self.counts.items())
+
+
+def _unused(_msg) -> None:
+    """The subscriptions' callback: never called, nothing spins the recorder's node."""
+
+
+def idle_priority() -> str:
+    """Put the calling thread at SCHED_IDLE, the lowest CPU priority: it runs only on a core
+    nothing else wants. Return '' or why the system refused (then it stays as it was).
+
+    Threads it starts inherit the policy; the middleware's threads, started before, keep
+    theirs. Going back needs a privilege (RLIMIT_NICE), so there is no way back."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    except (AttributeError, OSError) as exc:
+        return str(exc) or type(exc).__name__
+    return ""
 
 
 def message_class(type_name: str):
@@ -121,11 +166,12 @@ def message_class(type_name: str):
 def main(argv: list[str] | None = None) -> int:
     import rclpy
     from rclpy.executors import ExternalShutdownException
+    from rclpy.parameter import Parameter
     from rclpy.signals import SignalHandlerOptions
     from rclpy.utilities import remove_ros_args
 
     from motion_control.bag.writer import BagWriter
-    from motion_control.ros.run import StopSignals, close, make_executor
+    from motion_control.ros.run import StopSignals, close
 
     argv = list(sys.argv if argv is None else argv)
     ap = argparse.ArgumentParser(prog="record", description=help_text(__doc__),
@@ -137,6 +183,11 @@ def main(argv: list[str] | None = None) -> int:
                     help="stop after this many seconds (0: until Ctrl-C)")
     ap.add_argument("--custom-data", action="append", default=[], metavar="KEY=VALUE",
                     help="stored in metadata.yaml's custom_data")
+    ap.add_argument("--priority", choices=("normal", "idle"), default="normal",
+                    help="CPU priority of the recording loop: normal (the default) or idle "
+                         "(SCHED_IDLE: it runs only on a core nothing else wants, so it never "
+                         "takes one from a control loop; but on a machine kept busy it falls "
+                         "behind, loses messages (and says so) and takes as long to stop)")
     ap.add_argument("--quiet", action="store_true", help="no progress line")
     args = ap.parse_args(remove_ros_args(argv)[1:])
     out = Path(args.output or datetime.now().strftime("rosbag2_%Y_%m_%d-%H_%M_%S"))
@@ -147,9 +198,15 @@ def main(argv: list[str] | None = None) -> int:
         print(f"record: {exc}", file=sys.stderr)
         return 2
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    node = rclpy.create_node("recorder")
-    executor = make_executor("events")
-    executor.add_node(node)
+    # Nothing spins this node (its subscriptions are taken from directly), so it offers no
+    # services that would never answer: no parameter services, no ~/get_type_description.
+    node = rclpy.create_node("recorder", start_parameter_services=False, parameter_overrides=[
+        Parameter("start_type_description_service", value=False)])
+    if args.priority == "idle":  # after the node: the middleware's threads keep their priority
+        refused = idle_priority()
+        if refused:
+            print(f"[record] the system refused the idle CPU priority ({refused}): recording "
+                  "at normal priority", file=sys.stderr, flush=True)
     rec = Recorder(node, writer, None if args.all else (args.topics or list(DEFAULT_TOPICS)))
     t0 = time.monotonic()
     next_discovery = next_progress = 0.0
@@ -160,12 +217,14 @@ def main(argv: list[str] | None = None) -> int:
                 if now >= next_discovery:
                     rec.discover()
                     next_discovery = now + 0.5
+                rec.take()
                 if not args.quiet and now >= next_progress:
                     print(f"\r[record] {rec.progress()}", end="", file=sys.stderr, flush=True)
                     next_progress = now + 1.0
                 if args.max_duration and now - t0 >= args.max_duration:
                     break
-                executor.spin_once(timeout_sec=0.05)
+                time.sleep(TAKE_PERIOD)
+            rec.take()  # what arrived during the last sleep
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         except Exception as exc:  # noqa: BLE001
@@ -173,9 +232,12 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"\nrecord: {type(exc).__name__}: {exc}", file=sys.stderr)
         finally:
             writer.close()
-            close(executor, [node])
+            close(None, [node])
     if not args.quiet:
         print(f"\r[record] {rec.progress()}", file=sys.stderr)
+    for topic, times in rec.full.items():
+        print(f"[record] {topic}: its queue was found full {times} time(s): messages may be "
+              "missing", file=sys.stderr)
     print(f"record: {writer.message_count} messages in {out}/")
     return 0
 

@@ -73,7 +73,8 @@ def record(name: str, ctl_args: list[str], sim_args: list[str], switch) -> Path:
     node = rclpy.create_node("golden_recorder", context=ctx)
     ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
-    rec = Recorder(node, writer, TOPICS, with_info=True)
+    # the recorder's own node, never spun: Recorder.take() takes from its subscriptions
+    rec = Recorder(rclpy.create_node("golden_bag", context=ctx), writer, TOPICS)
     rec.discover()
     last = {"t": -1.0}
 
@@ -95,6 +96,7 @@ def record(name: str, ctl_args: list[str], sim_args: list[str], switch) -> Path:
                 raise TimeoutError(what)
             ex.spin_once(timeout_sec=0.01)
             rec.discover()
+            rec.take()
 
     procs = [start("motion_control.ros.controller_node", ctl_args)]
     try:
@@ -135,7 +137,9 @@ def record(name: str, ctl_args: list[str], sim_args: list[str], switch) -> Path:
         end = time.monotonic() + 1.0
         while time.monotonic() < end:  # drain what is still queued
             ex.spin_once(timeout_sec=0.02)
+        rec.take()
         writer.close()
+        rec.node.destroy_node()
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
     print(f"{name}: {writer.message_count} messages, "

@@ -132,31 +132,12 @@ def start_recorder(tmp_path, domain, out):
     return rec
 
 
-def test_record_stops_cleanly_on_sigint_and_loses_nothing(tmp_path):
-    domain = fresh_domain()
-    probe = Probe(domain)
-    pub = numbered_publisher(probe)
-    out = tmp_path / "clean"
-    rec = start_recorder(tmp_path, domain, out)
-    try:
-        probe.wait_for(lambda: pub.get_subscription_count() > 0, 30, "the recorder")
-        probe.spin_for(0.5)
-        publish_numbers(probe, pub, 0, 2000)
-        probe.spin_for(0.5)
-        code = rec.stop(signal.SIGINT)
-    finally:
-        rec.stop()
-        probe.close()
-    assert_clean_exit(rec, code, rec.output())
-    assert recorded_numbers(out) == list(range(2000))  # every one, in order
-    check_bag(out)
-
-
-def test_record_stores_the_publishers_time_as_publish_time(tmp_path):
-    """Issue 12: the recorder takes in batches, with each message's info, so a message's
-    publish time is the writer's source timestamp: the very stamp another reader (here, the
-    probe's own subscription) is handed with the same message. Before, it was the time the
-    recorder's callback ran. The log time, the middleware's reception, is not before it."""
+def test_record_stops_cleanly_on_sigint_loses_nothing_and_keeps_the_publishers_time(tmp_path):
+    """Every message, in order, and a clean stop. Issue 12: the recorder takes in batches, with
+    each message's info, so a message's publish time is the writer's source timestamp: the very
+    stamp another reader (here, the probe's own subscription) is handed with the same message.
+    Before, it was the time the recorder's callback ran. The log time, the middleware's
+    reception, is not before it."""
     domain = fresh_domain()
     probe = Probe(domain)
     pub = numbered_publisher(probe)
@@ -165,24 +146,23 @@ def test_record_stores_the_publishers_time_as_publish_time(tmp_path):
     def on_number(msg, info) -> None:
         sources[int(msg.data[0])] = info["source_timestamp"]
 
-    probe.node.create_subscription(Float64MultiArray, "/numbers", on_number, 1000)
-    out = tmp_path / "times"
+    probe.node.create_subscription(Float64MultiArray, "/numbers", on_number, 2000)
+    out = tmp_path / "clean"
     rec = start_recorder(tmp_path, domain, out)
     try:
         probe.wait_for(lambda: pub.get_subscription_count() > 1, 30, "the recorder")
         probe.spin_for(0.5)
-        publish_numbers(probe, pub, 0, 300)
-        probe.wait_for(lambda: len(sources) == 300, 10, "the probe's 300 numbers")
+        publish_numbers(probe, pub, 0, 2000)
+        probe.wait_for(lambda: len(sources) == 2000, 10, "the probe's 2000 numbers")
         probe.spin_for(0.5)
         code = rec.stop(signal.SIGINT)
     finally:
         rec.stop()
         probe.close()
     assert_clean_exit(rec, code, rec.output())
+    assert recorded_numbers(out) == list(range(2000))  # every one, in order
     msgs = read_bag(out).on("/numbers")
-    numbers = [int(deserialize_message(m.data, Float64MultiArray).data[0]) for m in msgs]
-    assert numbers == list(range(300))
-    assert [m.publish_time for m in msgs] == [sources[k] for k in numbers]
+    assert [m.publish_time for m in msgs] == [sources[k] for k in range(2000)]
     assert all(m.log_time >= m.publish_time for m in msgs)
     check_bag(out)
 

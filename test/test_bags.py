@@ -97,6 +97,50 @@ def test_written_bag_reads_back_identically_both_ways(tmp_path):
         BagWriter(out)
 
 
+def test_the_batch_writer_writes_the_bytes_mcaps_own_writer_writes():
+    """Issue 12: McapWriter appends a batch of messages at a time (~1 µs a message where
+    mcap.Writer takes ~4). For the same calls (schemas and channels registered mid-run, batches
+    of 0-40 messages of 0-400 bytes, log times not always increasing, chunks finished when full,
+    a metadata record) it must write the very file the library writes."""
+    import random
+
+    from mcap.writer import CompressionType, Writer
+
+    from motion_control.bag.mcap_writer import McapWriter
+
+    def drive(w, batched: bool) -> bytes:
+        rng = random.Random(7)
+        sequence: dict[int, int] = {}
+        w.start(profile="ros2", library="motion_control")
+        channels = [w.register_channel("/a", "cdr", w.register_schema("a/msg/A", "ros2msg",
+                                                                      b"float64 x"), {"k": "v"})]
+        t = 10**9
+        for k in range(300):
+            if k in (40, 200):  # a large schema: it alone fills most of a chunk
+                schema = w.register_schema(f"b/msg/B{k}", "ros2msg", bytes(12_000))
+                channels.append(w.register_channel(f"/b{k}", "cdr", schema, {}))
+            channel = rng.choice(channels)
+            batch = []
+            for _ in range(rng.randint(0, 40)):
+                t += rng.randint(-500_000, 1_000_000)
+                batch.append((rng.randbytes(rng.randint(0, 400)), t, t - rng.randint(0, 99)))
+            if batched:
+                w.add_messages(channel, batch)
+            for data, log, pub in [] if batched else batch:
+                w.add_message(channel, log_time=log, data=data, publish_time=pub,
+                              sequence=sequence.get(channel, 0))
+                sequence[channel] = sequence.get(channel, 0) + 1
+        w.add_metadata("rosbag2", {"serialized_metadata": "x: 1"})
+        w.finish()
+        return w
+
+    theirs, ours = io.BytesIO(), io.BytesIO()
+    drive(Writer(theirs, chunk_size=16 * 1024, compression=CompressionType.ZSTD), False)
+    mine = drive(McapWriter(ours, 16 * 1024), True)
+    assert mine.chunk_count > 50 and mine.message_count > 5_000  # many chunks, many messages
+    assert ours.getvalue() == theirs.getvalue()
+
+
 @pytest.mark.parametrize("path", GOLDEN, ids=lambda p: p.name)
 def test_golden_bags_are_consistent(path):
     check_bag(path)

@@ -2,9 +2,10 @@
 
 MCAP profile ``ros2``; one schema per type (``ros2msg``, the complete definition text); one
 channel per topic (``cdr``, its offered QoS in the channel metadata); zstd chunks; log and
-publish times in ns. metadata.yaml (rosbag2 Jazzy, version 9) is written at open and on close.
-Every large write (a finished chunk) is flushed to the OS at once, so a recorder killed
-mid-run loses at most the chunk it was filling.
+publish times in ns. The MCAP file is written by ``McapWriter``: the bytes ``mcap.Writer``
+writes, a batch of messages at a time. metadata.yaml (rosbag2 Jazzy, version 9) is written at
+open and on close. Every large write (a finished chunk) is flushed to the OS at once, so a
+recorder killed mid-run loses at most the chunk it was filling.
 """
 
 from __future__ import annotations
@@ -14,9 +15,9 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from mcap.writer import CompressionType, Writer
 
 from motion_control.bag.definitions import full_text
+from motion_control.bag.mcap_writer import McapWriter
 from motion_control.bag.qos import profiles_yaml
 
 CHUNK_SIZE = 128 * 1024  # bytes; what a SIGKILL can lose at most (rosbag2's default is 768 KiB)
@@ -53,7 +54,6 @@ class _Topic:
     qos: list[dict[str, Any]]
     type_hash: str
     count: int = 0
-    sequence: int = 0
 
 
 @dataclass
@@ -71,13 +71,10 @@ class BagWriter:
         self.path.mkdir(parents=True)
         self.file_name = f"{self.path.name}_0.mcap"
         self._file = _ChunkFlushingFile(self.path / self.file_name, min(4096, self.chunk_size))
-        self._mcap = Writer(self._file, chunk_size=self.chunk_size,
-                            compression=CompressionType.ZSTD)
+        self._mcap = McapWriter(self._file, self.chunk_size)
         self._mcap.start(profile="ros2", library="motion_control")
         self._schemas: dict[str, int] = {}
         self.topics: dict[str, _Topic] = {}
-        self.first_ns: int | None = None
-        self.last_ns: int | None = None
         self.closed = False
         self._write_metadata()
 
@@ -99,16 +96,15 @@ class BagWriter:
     def write(self, topic: str, data: bytes, log_time_ns: int,
               publish_time_ns: int | None = None) -> None:
         """Append one serialized (CDR) message of a declared topic."""
+        self.write_batch(topic, [(bytes(data), int(log_time_ns),
+                                  int(publish_time_ns or log_time_ns))])
+
+    def write_batch(self, topic: str, messages: list[tuple[bytes, int, int]]) -> None:
+        """Append serialized (CDR) messages of a declared topic, ``messages`` = [(data,
+        log_time_ns, publish_time_ns), ...] in the order taken."""
         t = self.topics[topic]
-        self._mcap.add_message(t.channel_id, log_time=int(log_time_ns), data=bytes(data),
-                               publish_time=int(publish_time_ns or log_time_ns),
-                               sequence=t.sequence)
-        t.sequence += 1
-        t.count += 1
-        if self.first_ns is None or log_time_ns < self.first_ns:
-            self.first_ns = int(log_time_ns)
-        if self.last_ns is None or log_time_ns > self.last_ns:
-            self.last_ns = int(log_time_ns)
+        self._mcap.add_messages(t.channel_id, messages)
+        t.count += len(messages)
 
     @property
     def message_count(self) -> int:
@@ -116,8 +112,8 @@ class BagWriter:
 
     def metadata(self) -> dict[str, Any]:
         """metadata.yaml's content, as rosbag2 Jazzy writes it."""
-        start = self.first_ns or 0
-        duration = (self.last_ns - self.first_ns) if self.first_ns is not None else 0
+        start, end = self._mcap.times()
+        duration = end - start
         return {"rosbag2_bagfile_information": {
             "version": 9,
             "storage_identifier": "mcap",

@@ -109,15 +109,16 @@ class Recorder:
         for topic, sub in self.subs.items():
             if sub is None:
                 continue
-            n = 0
+            batch = []
             with sub.handle:
                 while (got := sub.handle.take_message(sub.msg_type, True)) is not None:
                     data, info = got
-                    recv = info.get("received_timestamp") or time.time_ns()
-                    self.writer.write(topic, data, recv, info.get("source_timestamp") or recv)
-                    n += 1
-            if not n:
+                    recv = info["received_timestamp"] or time.time_ns()
+                    batch.append((data, recv, info["source_timestamp"] or recv))
+            if not batch:
                 continue
+            self.writer.write_batch(topic, batch)
+            n = len(batch)
             if not self.counts[topic]:  # the first message: say when this topic's record starts
                 print(f"[record] {topic}: recording from +{time.monotonic() - self.t0:.2f} s",
                       file=sys.stderr, flush=True)

@@ -33,7 +33,8 @@ from motion_control.core.controller import ANSWER_LABEL
 from motion_control.core.robots import config_dir
 from motion_control.ros.cdr import JointStateReader, read_command
 
-SETTLE = 3.0  # s after the recorder starts before its window: discovery and its stall
+SETTLE = 4.0  # s after the recorder starts before its window: its wait for discovery
+#              (0.5-2 s), the match and the stall discovery brings the nodes
 
 
 def stamp_ns(state) -> int:

@@ -298,6 +298,54 @@ def test_a_recorder_that_falls_behind_by_a_whole_queue_says_so(capsys, tmp_path)
     assert got == [*range(extra, record.DEPTH + extra), -1]  # the newest DEPTH, in order
 
 
+def test_the_recorder_subscribes_only_once_the_nodes_it_sees_stop_changing():
+    """Issue 12: a participant discovered while the recorder's readers already take data can
+    stall them for 333 ms (Fast DDS's port health check, in the discovery thread), and the
+    messages of that stall are lost. So record first waits for discovery to settle: the nodes it
+    sees unchanged for SETTLE_QUIET s. A node that joins during the wait restarts it, and it is
+    among the nodes seen when the wait ends; the stop request ends the wait at once. (Real
+    rclpy, two contexts of this process on a private domain.)"""
+    import threading
+
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.node import Node
+
+    from motion_control.cli import record
+
+    domain = fresh_domain()
+    ctx, late_ctx = Context(), Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    rclpy.init(context=late_ctx, domain_id=domain)
+    node = Node("recorder", context=ctx)
+    late: list = []
+
+    def join() -> None:
+        late.append(Node("late_joiner", context=late_ctx))
+        late.append(time.monotonic())
+
+    joiner = threading.Timer(0.5, join)
+    try:
+        joiner.start()
+        seen = record.wait_for_discovery(node, quiet=1.0, limit=20.0)
+        ended = time.monotonic()
+        assert late, "the wait ended before the node that joins 0.5 s into it was created"
+        assert ("/", "late_joiner") in seen, seen
+        assert ended - late[1] >= 1.0  # seen after it was created, then quiet for 1 s
+
+        class Stop:
+            requested = True
+
+        assert record.wait_for_discovery(node, Stop(), quiet=60.0, limit=60.0) == set()
+    finally:
+        joiner.cancel()
+        if late:
+            late[0].destroy_node()
+        node.destroy_node()
+        rclpy.try_shutdown(context=late_ctx)
+        rclpy.try_shutdown(context=ctx)
+
+
 def test_recorder_killed_mid_run_keeps_all_but_the_last_chunk(tmp_path):
     from motion_control.bag.writer import CHUNK_SIZE
 

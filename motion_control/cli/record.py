@@ -11,8 +11,10 @@ takes the middleware keeps up to 5,000 messages per topic; a take that finds a q
 that older messages may be lost. ``--priority idle`` runs the recording loop at SCHED_IDLE,
 on a core nothing else wants (the middleware's threads keep their priority): a control loop on
 the same machine keeps more of its rate, but on a machine kept busy the recorder falls behind
-and is as slow to stop. A line on stderr shows the count per topic. Ctrl-C or SIGTERM finish
-the bag cleanly; after a SIGKILL the bag reads up to its last complete chunk.
+and is as slow to stop. It subscribes once discovery has settled (the nodes it sees unchanged
+for 0.5 s, at most 2 s), so that the middleware's port health checks for the participants it
+finds do not stall its first messages. A line on stderr shows the count per topic. Ctrl-C or
+SIGTERM finish the bag cleanly; after a SIGKILL the bag reads up to its last complete chunk.
 """
 
 from __future__ import annotations
@@ -42,6 +44,9 @@ DEFAULT_TOPICS = {
 }
 HIDDEN = ("/rosout",)
 TAKE_PERIOD = 0.01  # s between two takes of every topic's queue
+#: before subscribing, the nodes seen must stay the same this long (s), or ``SETTLE_LIMIT`` pass
+SETTLE_QUIET = 0.5
+SETTLE_LIMIT = 2.0
 #: messages a topic's reader queue holds between takes (5 s at 1 kHz): Fast DDS keeps at most
 #: 5,000 samples in a reader whatever depth is asked for (a depth of 10,000 kept 5,000)
 DEPTH = 5_000
@@ -141,6 +146,30 @@ def _unused(_msg) -> None:
     """The subscriptions' callback: never called, nothing spins the recorder's node."""
 
 
+def wait_for_discovery(node, stop=None, quiet: float = SETTLE_QUIET,
+                       limit: float = SETTLE_LIMIT) -> set[tuple[str, str]]:
+    """Wait until the nodes ``node`` sees have not changed for ``quiet`` s (at most ``limit``
+    s, or until ``stop.requested``); return them as (namespace, name).
+
+    Why: Fast DDS opens a newly discovered participant's shared-memory ports from its discovery
+    thread, and an idle port's health check sleeps there for a third of its 1 s timeout while
+    holding a lock the receive thread needs. With readers already matched, 333 ms of messages
+    then overflow the recorder's port (512 messages) and are lost inside the middleware. It
+    happened about once in 40 starts against a running 1 kHz loop. Subscribing once discovery
+    has settled puts that stall before any data flows."""
+    start = last_change = time.monotonic()
+    seen: set[tuple[str, str]] = set()
+    while not (stop is not None and stop.requested):
+        now = time.monotonic()
+        names = {(ns, n) for n, ns in node.get_node_names_and_namespaces()}
+        if names != seen:
+            seen, last_change = names, now
+        if now - last_change >= quiet or now - start >= limit:
+            break
+        time.sleep(0.05)
+    return seen
+
+
 def idle_priority() -> str:
     """Put the calling thread at SCHED_IDLE, the lowest CPU priority: it runs only on a core
     nothing else wants. Return '' or why the system refused (then it stays as it was).
@@ -209,10 +238,11 @@ def main(argv: list[str] | None = None) -> int:
             print(f"[record] the system refused the idle CPU priority ({refused}): recording "
                   "at normal priority", file=sys.stderr, flush=True)
     rec = Recorder(node, writer, None if args.all else (args.topics or list(DEFAULT_TOPICS)))
-    t0 = time.monotonic()
     next_discovery = next_progress = 0.0
     with StopSignals() as stop:  # Ctrl-C / SIGTERM end the loop; the bag is then closed
         try:
+            wait_for_discovery(node, stop)
+            t0 = rec.t0 = time.monotonic()  # --max-duration counts from the subscriptions
             while rclpy.ok() and not stop.requested:
                 now = time.monotonic()
                 if now >= next_discovery:

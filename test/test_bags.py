@@ -327,11 +327,12 @@ def test_the_recorder_subscribes_only_once_the_nodes_it_sees_stop_changing():
     joiner = threading.Timer(0.5, join)
     try:
         joiner.start()
-        seen = record.wait_for_discovery(node, quiet=1.0, limit=20.0)
+        # quiet for 3 s: time for discovery to find the late node (~0.1-1 s in the suite)
+        seen = record.wait_for_discovery(node, quiet=3.0, limit=30.0)
         ended = time.monotonic()
         assert late, "the wait ended before the node that joins 0.5 s into it was created"
         assert ("/", "late_joiner") in seen, seen
-        assert ended - late[1] >= 1.0  # seen after it was created, then quiet for 1 s
+        assert ended - late[1] >= 3.0  # seen after it was created, then quiet for 3 s
 
         class Stop:
             requested = True

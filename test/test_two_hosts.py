@@ -43,7 +43,9 @@ node.create_subscription(JointState, "/joint_states", on_state, 10)
 node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
 end = time.monotonic() + float(sys.argv[1])
 target = float(sys.argv[2])
-while time.monotonic() < end and (seen["sim_time"] < target or not seen["diag"]):
+def measured():  # a diagnostics message from after the first answered step, not before it
+    return seen["diag"].get("latency_us_median", "nan") != "nan"
+while time.monotonic() < end and (seen["sim_time"] < target or not measured()):
     rclpy.spin_once(node, timeout_sec=0.05)
 print(json.dumps(seen), flush=True)
 node.destroy_node()

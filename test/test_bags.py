@@ -6,6 +6,7 @@ import io
 import os
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -302,9 +303,9 @@ def test_the_recorder_subscribes_only_once_the_nodes_it_sees_stop_changing():
     """Issue 12: a participant discovered while the recorder's readers already take data can
     stall them for 333 ms (Fast DDS's port health check, in the discovery thread), and the
     messages of that stall are lost. So record first waits for discovery to settle: the nodes it
-    sees unchanged for SETTLE_QUIET s. A node that joins during the wait restarts it, and it is
-    among the nodes seen when the wait ends; the stop request ends the wait at once. (Real
-    rclpy, two contexts of this process on a private domain.)"""
+    sees unchanged for SETTLE_QUIET s. A node that joins during the wait (another process, its
+    node made ~1 s into the wait) restarts it: it is among the nodes seen when the wait ends,
+    which is a quiet period after that node came up. The stop request ends the wait at once."""
     import threading
 
     import rclpy
@@ -314,36 +315,36 @@ def test_the_recorder_subscribes_only_once_the_nodes_it_sees_stop_changing():
     from motion_control.cli import record
 
     domain = fresh_domain()
-    ctx, late_ctx = Context(), Context()
+    ctx = Context()
     rclpy.init(context=ctx, domain_id=domain)
-    rclpy.init(context=late_ctx, domain_id=domain)
     node = Node("recorder", context=ctx)
-    late: list = []
-
-    def join() -> None:
-        late.append(Node("late_joiner", context=late_ctx))
-        late.append(time.monotonic())
-
-    joiner = threading.Timer(0.5, join)
+    code = ("import time, rclpy; rclpy.init(); time.sleep(1.0); "  # joins 1 s into the wait
+            "n = rclpy.create_node('late_joiner'); print('up', flush=True); time.sleep(60)")
+    joiner = subprocess.Popen([sys.executable, "-c", code], env=ros_env(domain),
+                              stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    up: list[float] = []
+    reader = threading.Thread(target=lambda: up.append(time.monotonic())
+                              if joiner.stdout.readline().strip() == "up" else None)
     try:
-        joiner.start()
-        # quiet for 3 s: time for discovery to find the late node (~0.1-1 s in the suite)
-        seen = record.wait_for_discovery(node, quiet=3.0, limit=30.0)
+        reader.start()
+        start = time.monotonic()
+        seen = record.wait_for_discovery(node, quiet=2.0, limit=30.0)
         ended = time.monotonic()
-        assert late, "the wait ended before the node that joins 0.5 s into it was created"
+        reader.join(10)
+        assert up and up[0] > start, "the late node never came up"
         assert ("/", "late_joiner") in seen, seen
-        assert ended - late[1] >= 3.0  # seen after it was created, then quiet for 3 s
+        # the wait restarted when the late node was seen (after it came up), then stayed quiet
+        # for 2 s; a wait that ignores changes would end 2 s after its start
+        assert ended - up[0] >= 2.0 - 0.25, (ended - start, up[0] - start)
 
         class Stop:
             requested = True
 
         assert record.wait_for_discovery(node, Stop(), quiet=60.0, limit=60.0) == set()
     finally:
-        joiner.cancel()
-        if late:
-            late[0].destroy_node()
+        joiner.kill()
+        joiner.wait(10)
         node.destroy_node()
-        rclpy.try_shutdown(context=late_ctx)
         rclpy.try_shutdown(context=ctx)
 
 

@@ -328,14 +328,17 @@ def test_the_recorder_subscribes_only_once_the_nodes_it_sees_stop_changing():
     try:
         reader.start()
         start = time.monotonic()
-        seen = record.wait_for_discovery(node, quiet=2.0, limit=30.0)
+        # quiet for 4 s: more than Fast DDS's 3 s announcement period. This process has made
+        # many participants by now, and one with a high participant id is beyond a new
+        # participant's initial peers: the joiner finds it at its next announcement.
+        seen = record.wait_for_discovery(node, quiet=4.0, limit=30.0)
         ended = time.monotonic()
         reader.join(10)
         assert up and up[0] > start, "the late node never came up"
         assert ("/", "late_joiner") in seen, seen
         # the wait restarted when the late node was seen (after it came up), then stayed quiet
-        # for 2 s; a wait that ignores changes would end 2 s after its start
-        assert ended - up[0] >= 2.0 - 0.25, (ended - start, up[0] - start)
+        # for 4 s; a wait that ignores changes would end 4 s after its start
+        assert ended - up[0] >= 4.0 - 0.25, (ended - start, up[0] - start)
 
         class Stop:
             requested = True

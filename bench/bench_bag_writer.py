@@ -45,7 +45,7 @@ def start(w) -> None:
         w.register_channel(name, "cdr", schema, {})
 
 
-def theirs(msgs, batch: int) -> float:
+def theirs(msgs) -> float:
     """mcap.Writer, one add_message per message; return µs per message."""
     w = Writer(io.BytesIO(), chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
     start(w)
@@ -84,7 +84,7 @@ def main() -> None:
     msgs = messages(args.messages)
     a, b = [], []
     for _ in range(args.rounds):
-        a.append(theirs(msgs, args.batch))
+        a.append(theirs(msgs))
         b.append(ours(msgs, args.batch))
     ta, tb = statistics.median(a), statistics.median(b)
     print(f"mcap.Writer (baseline): {ta:.2f} µs/message; McapWriter, batches of {args.batch}: "

@@ -179,9 +179,7 @@ class McapWriter:
         self._chunk_messages = self._chunk_start = self._chunk_end = 0
 
     def _add_to_chunk(self, record) -> None:
-        builder = RecordBuilder()
-        record.write(builder)
-        data = builder.end()
+        data = _record_bytes(record)
         self._parts.append(data)
         self._size += len(data)
         if self._size > self._chunk_size:
@@ -221,8 +219,13 @@ class McapWriter:
 
     def _write_record(self, record) -> bytes:
         """Write one record to the stream in one write (a chunk is then flushed at once)."""
-        builder = RecordBuilder()
-        record.write(builder)
-        data = builder.end()
+        data = _record_bytes(record)
         self._stream.write(data)
         return data
+
+
+def _record_bytes(record) -> bytes:
+    """One mcap.records record as its bytes (opcode, length, fields)."""
+    builder = RecordBuilder()
+    record.write(builder)
+    return builder.end()

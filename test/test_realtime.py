@@ -679,7 +679,8 @@ def test_in_one_process_monitoring_and_clock_wait_until_the_sim_has_taken_the_co
 
 
 @pytest.mark.parametrize("kind", ["events", "single"])
-def test_the_spin_loop_ends_quietly_when_the_context_is_shut_down_elsewhere(kind, capfd):
+def test_the_spin_loop_ends_quietly_when_the_context_is_shut_down_elsewhere(kind, capfd,
+                                                                              monkeypatch):
     """run() checks no rclpy.ok() per turn (a cost in every period): a context shut down by
     someone else ends the loop through the executor's own exception (EventsExecutor:
     ExternalShutdownException; SingleThreadedExecutor: RCLError), exit code 0, no error logged."""
@@ -687,6 +688,9 @@ def test_the_spin_loop_ends_quietly_when_the_context_is_shut_down_elsewhere(kind
 
     from motion_control.ros.run import run
 
+    # run() may point Fast DDS at the package's profile (os.environ): undone after the test, so
+    # that this process's later children do not inherit it
+    monkeypatch.setenv("FASTRTPS_DEFAULT_PROFILES_FILE", "")
     calls: list[str] = []
 
     def factory():

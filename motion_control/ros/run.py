@@ -15,6 +15,8 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+from motion_control.ros.middleware import use_package_profile
+
 SPIN_TIMEOUT = 0.1  # s. EventsExecutor here needs a timeout to hear other processes.
 #: a due step whose state awaits its answer first serves up to this many ready callbacks, until
 #: the answer is in: in one process the state's callback and then the answer's are two turns
@@ -304,7 +306,9 @@ def run(factories: Sequence[Callable[[], Node]], args: Sequence[str] | None = No
     A node with ``next_deadline()`` returning a time.perf_counter() value (the realtime sim)
     has ``on_deadline()`` called when it is due, on the spinning thread (its timer slack set
     to 1 ns: set_timer_slack), callbacks being served until then. A node's ``deferred``
-    (DeferredWork) is done between turns, in the slack of a period."""
+    (DeferredWork) is done between turns, in the slack of a period. Fast DDS gets the
+    package's profile unless the user has one (middleware.use_package_profile)."""
+    profile = use_package_profile()
     rclpy.init(args=list(sys.argv if args is None else args),
                signal_handler_options=SignalHandlerOptions.NO)
     nodes: list[Node] = []
@@ -318,6 +322,10 @@ def run(factories: Sequence[Callable[[], Node]], args: Sequence[str] | None = No
                 ex.add_node(nodes[-1])
                 if stop.requested:
                     break
+            if nodes:
+                nodes[0].get_logger().debug(
+                    f"Fast DDS profile: {profile}" if profile is not None else
+                    "Fast DDS profile: the user's own or the middleware's default")
             errors: list[float] = []
             freeze_startup_objects()
             paced = next((n for n in nodes if getattr(n, "next_deadline", lambda: None)()

@@ -3,6 +3,10 @@ as a ratio to the loop without ROS, to a bare two-process ping-pong and to the b
 loop (bare_realtime.py's sim and controller, stepping on each answer), all in this run; and the
 controller's compute time per state from /diagnostics.
 
+Our nodes hand Fast DDS the package's profile (config/fastdds_profile.xml) unless the
+environment sets one; the bare baselines run as they are (the middleware's defaults) and, for
+the ping-pong, a second time with the package's profile, so both ratios are printed.
+
 Run: python bench/bench_ros_loop.py [--seconds 5] [--executor events|single]
 """
 
@@ -25,6 +29,7 @@ from motion_control.core.laws import make_law
 from motion_control.core.loop import ControlLoop
 from motion_control.core.model import RobotModel
 from motion_control.core.robots import BUILTIN_ROBOTS, builtin_urdf_path, config_dir
+from motion_control.ros.middleware import profile_path
 from sim_bridge.closed_loop import constant, run
 from sim_bridge.world import World, WorldConfig
 
@@ -87,8 +92,12 @@ def terminate(procs: list[subprocess.Popen], sig: int = signal.SIGTERM,
         p.wait(timeout)
 
 
-def pingpong(seconds: float, executor: str) -> tuple[float, float]:
+def pingpong(seconds: float, executor: str, profile: bool = False) -> tuple[float, float]:
+    """Ping-pong iterations/s and median round trip (µs); with ``profile`` both processes
+    use the package's Fast DDS profile, as our nodes do."""
     e = env()
+    if profile:
+        e["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile_path())
     pong = subprocess.Popen([sys.executable, str(HERE / "pingpong.py"), "pong", "--executor",
                              executor], env=e)
     try:
@@ -175,16 +184,20 @@ def main() -> None:
     args = ap.parse_args()
     base = no_ros_rate(args.seconds)
     pp_rate, pp_rtt = pingpong(args.seconds, args.executor)
+    pf_rate, pf_rtt = pingpong(args.seconds, args.executor, profile=True)
     bare = bare_lockstep(args.seconds)
     ls = lockstep(args.seconds, args.executor, args.node_args)
     print(f"executor {args.executor}, {args.seconds:.0f} s each")
     print(f"  no-ROS loop (pybullet + inverse_dynamics): {base:8.0f} it/s")
     print(f"  bare ping-pong, two processes:              {pp_rate:8.0f} it/s "
           f"(median round trip {pp_rtt:.0f} µs)")
+    print(f"  bare ping-pong with the package's profile:  {pf_rate:8.0f} it/s "
+          f"(median round trip {pf_rtt:.0f} µs)")
     print(f"  bare lockstep (pybullet + pin.rnea):        {bare:8.0f} it/s "
           f"= {bare / pp_rate:.2f} of ping-pong")
     print(f"  lockstep sim + controller, two processes:   {ls['rate']:8.0f} it/s "
           f"= {ls['rate'] / base:.2f} of no-ROS, {ls['rate'] / pp_rate:.2f} of ping-pong, "
+          f"{ls['rate'] / pf_rate:.2f} of the ping-pong with the profile, "
           f"{ls['rate'] / bare:.2f} of the bare lockstep; real-time factor "
           f"{ls['rate'] * 0.001:.2f}")
     print(f"  controller compute per state (diagnostics): median {ls['compute_median']:.1f} µs,"

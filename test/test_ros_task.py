@@ -26,8 +26,9 @@ BASE = "lbr_iiwa_link_0"
 class TaskSystem(System):
     """System plus the task topics."""
 
-    def __init__(self, tmp_path, law="task_inverse_dynamics"):
-        super().__init__(tmp_path, ctl_args=("-p", f"controller:={law}"))
+    def __init__(self, tmp_path, law="task_inverse_dynamics", monitor_every=1):
+        super().__init__(tmp_path, ctl_args=("-p", f"controller:={law}",
+                                             "-p", f"monitor_every:={monitor_every}"))
         n = self.probe.node
         self.task_errors: list[JointState] = []
         self.task_refs: list[PoseStamped] = []
@@ -83,12 +84,17 @@ def task_trajectory(poses, times, frame=FRAME, frame_id=BASE) -> MultiDOFJointTr
 
 
 @pytest.fixture
-def task_system(tmp_path):
-    s = TaskSystem(tmp_path)
+def task_system(tmp_path, request):
+    """A TaskSystem; ``parametrize("task_system", [N], indirect=True)``: monitor_every N."""
+    s = TaskSystem(tmp_path, monitor_every=getattr(request, "param", 1))
     with s:
         yield s
 
 
+# monitor_every 10: the probe (a Python executor) cannot take five topics at the lockstep
+# loop's rate; with every sample its task_error queue (1,000) held 0.3 s of the loop once the
+# nodes' Fast DDS profile made it ~3x faster here, and a full suite lost 730 samples in one gap
+@pytest.mark.parametrize("task_system", [10], indirect=True)
 def test_target_pose_and_task_trajectory_are_followed(task_system):
     s = task_system
     s.wait_sim_time(0.2)
@@ -121,9 +127,9 @@ def test_target_pose_and_task_trajectory_are_followed(task_system):
     s.probe.wait_for(lambda: any(stamp(e) >= t + 2.0 for e in s.task_errors[-50:]), 20,
                      "the task samples of the whole move")
     moving = [e for e in s.task_errors if t < stamp(e) < t + 2.0]
-    # monitor_every = 1, but a sample the loop had no slack for is dropped by design, and a
-    # probe short of CPU loses some (alone 780-1,670 of the 2,000 came through): what the
-    # check below needs is samples all along the move, in 8 of its 10 tenths at least
+    # monitor_every 10: 200 samples over the move, but a sample the loop had no slack for is
+    # dropped by design, and a probe short of CPU may lose some: what the check below needs is
+    # samples all along the move, in 8 of its 10 tenths at least
     bins = {int((stamp(e) - t) / 0.2) for e in moving}
     gap = float(np.max(np.diff(sorted(stamp(e) for e in moving)))) if len(moving) > 1 else 2.0
     d = s.latest_diag()

@@ -39,6 +39,13 @@ def test_a_profile_of_the_users_or_another_middleware_is_left_alone(env, tmp_pat
     assert chosen_profile(env, tmp_path) is None
 
 
+def test_an_install_without_the_profile_file_runs_fast_dds_as_it_comes(tmp_path, monkeypatch):
+    import motion_control.ros.middleware as middleware
+
+    monkeypatch.setattr(middleware, "profile_path", lambda: tmp_path / "missing.xml")
+    assert chosen_profile({}, tmp_path) is None
+
+
 @pytest.mark.parametrize("name", CWD_PROFILES)
 def test_a_default_profile_file_in_the_working_directory_is_the_users(name, tmp_path):
     (tmp_path / name).write_text("<profiles/>")

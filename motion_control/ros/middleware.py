@@ -25,15 +25,16 @@ def profile_path() -> Path:
 
 def chosen_profile(environ: Mapping[str, str], cwd: Path) -> Path | None:
     """The package's profile if Fast DDS is the RMW and the user has no profile of their own
-    (a profile variable set, a default profile file in ``cwd``, or ``SKIP_DEFAULT_XML``);
-    else None: the user's configuration is left exactly as it is."""
+    (a profile variable set, a default profile file in ``cwd``, or ``SKIP_DEFAULT_XML``) and
+    the file is there; else None: the user's configuration is left exactly as it is."""
     if (environ.get("RMW_IMPLEMENTATION") or FASTDDS_RMWS[0]) not in FASTDDS_RMWS:
         return None
     if any(environ.get(v) for v in PROFILE_VARIABLES) or environ.get("SKIP_DEFAULT_XML"):
         return None
     if any((cwd / name).is_file() for name in CWD_PROFILES):
         return None
-    return profile_path()
+    path = profile_path()
+    return path if path.is_file() else None  # an install without it: Fast DDS as it comes
 
 
 def use_package_profile() -> Path | None:

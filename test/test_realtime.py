@@ -85,6 +85,11 @@ def test_the_realtime_sim_steps_on_the_spinning_thread_at_its_deadlines():
         t0, steps0 = time.perf_counter(), sim.world.steps
         while time.perf_counter() - t0 < 1.0:
             spin_once_paced(ex, sim)
+        # the periods that ended in the last turns are caught up before counting: a stall just
+        # before the window's end left that many steps still due (CI: 996 steps in 1.001 s)
+        end = time.perf_counter() + 0.5
+        while sim.next_deadline() <= time.perf_counter() < end:
+            spin_once_paced(ex, sim)
         elapsed, steps = time.perf_counter() - t0, sim.world.steps - steps0
         # one step per period that ended: a late period is caught up; only a stall of over 50
         # periods (a loaded machine) is dropped, and counted

@@ -315,22 +315,33 @@ def test_the_recorder_subscribes_only_once_the_nodes_it_sees_stop_changing():
     from motion_control.cli import record
 
     domain = fresh_domain()
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=domain)
-    node = Node("recorder", context=ctx)
-    code = ("import time, rclpy; rclpy.init(); time.sleep(1.0); "  # joins 1 s into the wait
+    # the joiner's participant first, then ours: this process has made many participants by
+    # now, and its high participant id is beyond a new participant's initial peers, so the
+    # joiner alone would find ours only at its next 3 s announcement (CI: a joiner slow to
+    # start was not found within the 4 s quiet). Ours, made after, announces itself at once
+    # to the low ids, the joiner's among them.
+    code = ("import time, rclpy; rclpy.init(); print('init', flush=True); time.sleep(1.0); "
             "n = rclpy.create_node('late_joiner'); print('up', flush=True); time.sleep(60)")
     joiner = subprocess.Popen([sys.executable, "-c", code], env=ros_env(domain),
                               stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-    up: list[float] = []
-    reader = threading.Thread(target=lambda: up.append(time.monotonic())
-                              if joiner.stdout.readline().strip() == "up" else None)
+    inited, up = threading.Event(), []
+
+    def read() -> None:
+        if joiner.stdout.readline().strip() == "init":
+            inited.set()
+            if joiner.stdout.readline().strip() == "up":
+                up.append(time.monotonic())
+
+    reader = threading.Thread(target=read)
+    ctx = Context()
+    node = None
     try:
         reader.start()
-        start = time.monotonic()
-        # quiet for 4 s: more than Fast DDS's 3 s announcement period. This process has made
-        # many participants by now, and one with a high participant id is beyond a new
-        # participant's initial peers: the joiner finds it at its next announcement.
+        assert inited.wait(30), "the joiner's rclpy never came up"
+        rclpy.init(context=ctx, domain_id=domain)
+        node = Node("recorder", context=ctx)
+        start = time.monotonic()  # the joiner's node comes ~1 s into the wait
+        # quiet for 4 s: more than Fast DDS's 3 s announcement period
         seen = record.wait_for_discovery(node, quiet=4.0, limit=30.0)
         ended = time.monotonic()
         reader.join(10)
@@ -347,7 +358,9 @@ def test_the_recorder_subscribes_only_once_the_nodes_it_sees_stop_changing():
     finally:
         joiner.kill()
         joiner.wait(10)
-        node.destroy_node()
+        reader.join(10)
+        if node is not None:
+            node.destroy_node()
         rclpy.try_shutdown(context=ctx)
 
 

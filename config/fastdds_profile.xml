@@ -11,7 +11,8 @@
   another process arms a 0 s timer, so the writer's event thread wakes once per sample and
   reader and takes the writer's lock while the next publish waits for it (measured: the
   controller's command publish 2-4x slower). 5 ms, the writer's default NACK response delay,
-  wakes it at most 200 times a second per reader, and delays a repair by at most that much.
+  wakes it at most 200 times a second per reader. A NACK that comes within 5 ms of its sample
+  is ignored; the reader repeats it at the writer's next heartbeat.
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <data_writer profile_name="motion_control_data_writer" is_default_profile="true">

@@ -15,6 +15,9 @@ and is as slow to stop. It subscribes once discovery has settled (the nodes it s
 for 0.5 s, at most 2 s), so that the middleware's port health checks for the participants it
 finds do not stall its first messages. A line on stderr shows the count per topic. Ctrl-C or
 SIGTERM finish the bag cleanly; after a SIGKILL the bag reads up to its last complete chunk.
+
+Beside a 1 kHz loop, the controller's ``record_bag`` parameter records the same topics from
+inside its process, without the middleware reader this process is (README, Bags).
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ import argparse
 import os
 import sys
 import time
+from collections.abc import Callable
 from datetime import datetime
 from pathlib import Path
 
@@ -59,8 +63,10 @@ class Recorder:
     (an executor would hand the messages to the subscriptions' callbacks, which drop them).
     """
 
-    def __init__(self, node, writer, topics: list[str] | None) -> None:
+    def __init__(self, node, writer, topics: list[str] | None,
+                 say: Callable[[str], None] | None = None) -> None:
         self.node = node
+        self.say = say or _to_stderr  # one line about a topic (the controller: its logger)
         self.writer = writer
         self.wanted = topics  # None: all
         self.subs: dict[str, object] = {}
@@ -70,8 +76,6 @@ class Recorder:
 
     def discover(self) -> None:
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-
-        from motion_control.bag.qos import profile_dict
 
         known = [(t, [ty]) for t, ty in DEFAULT_TOPICS.items()
                  if self.wanted is not None and t in self.wanted]
@@ -86,13 +90,10 @@ class Recorder:
             try:
                 msg_class = message_class(type_name)
             except (ImportError, AttributeError, ValueError) as exc:
-                print(f"\n[record] skipping {name}: type {type_name} not installed ({exc})",
-                      file=sys.stderr)
+                self.say(f"skipping {name}: type {type_name} not installed ({exc})")
                 self.subs[name] = None
                 continue
-            pubs = self.node.get_publishers_info_by_topic(name)
-            offered = [profile_dict(p.qos_profile) for p in pubs]
-            type_hash = str(getattr(pubs[0], "topic_type_hash", "")) if pubs else ""
+            offered, type_hash = offered_qos(self.node, name)
             self.writer.add_topic(name, type_name, offered, type_hash)
             # rosbag2's adaptation: reliable / transient_local only when every publisher is
             reliable = all(q["reliability"] == "reliable" for q in offered) if offered else True
@@ -125,21 +126,33 @@ class Recorder:
             self.writer.write_batch(topic, batch)
             n = len(batch)
             if not self.counts[topic]:  # the first message: say when this topic's record starts
-                print(f"[record] {topic}: recording from +{time.monotonic() - self.t0:.2f} s",
-                      file=sys.stderr, flush=True)
+                self.say(f"{topic}: recording from +{time.monotonic() - self.t0:.2f} s")
             if n >= DEPTH:
                 self.full[topic] = self.full.get(topic, 0) + 1
                 if self.full[topic] == 1:
-                    print(f"\n[record] {topic}: its queue of {DEPTH} messages was full: older "
-                          "messages may be lost (the recorder fell behind: record fewer topics, "
-                          "or without --priority idle on a machine this busy)", file=sys.stderr,
-                          flush=True)
+                    self.say(f"{topic}: its queue of {DEPTH} messages was full: older "
+                             "messages may be lost (the recorder fell behind: record fewer "
+                             "topics, or without --priority idle on a machine this busy)")
             self.counts[topic] += n
             total += n
         return total
 
     def progress(self) -> str:
         return "  ".join(f"{t}: {c}" for t, c in self.counts.items())
+
+
+def offered_qos(node, topic: str) -> tuple[list[dict], str]:
+    """What ``topic``'s publishers offer, as rosbag2 stores it: their QoS profiles and the
+    first one's type hash ('' with no publisher)."""
+    from motion_control.bag.qos import profile_dict
+
+    pubs = node.get_publishers_info_by_topic(topic)
+    return ([profile_dict(p.qos_profile) for p in pubs],
+            str(getattr(pubs[0], "topic_type_hash", "")) if pubs else "")
+
+
+def _to_stderr(line: str) -> None:
+    print(f"\n[record] {line}", file=sys.stderr, flush=True)
 
 
 def _unused(_msg) -> None:

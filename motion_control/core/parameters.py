@@ -225,6 +225,13 @@ NODE: tuple[Param, ...] = (
     Param("executor", "string", "events",
           "the rclpy executor, read from the command line before the node exists",
           choices=("events", "single"), read_only=True),
+    Param("record_bag", "string", "",
+          "record the package's default topics (those of `record`) into this new folder, a "
+          "bag in rosbag2's MCAP layout, from inside this process: the states taken and the "
+          "commands and monitor samples published go in as the step path holds them, so no "
+          "middleware reader is added to the 1 kHz topics; '' records nothing. Live: a new "
+          "folder starts a new bag (the one before is finished), '' finishes it; a folder "
+          "that exists or cannot be made is refused"),
     *SCHEDULING,
 )
 

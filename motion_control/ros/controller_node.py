@@ -18,6 +18,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
@@ -34,6 +35,7 @@ from motion_control.core.model import RobotModel
 from motion_control.core.robots import BUILTIN_ROBOTS
 from motion_control.core.warm import load as load_kernels
 from motion_control.ros.cdr import JointStateReader, command_bytes
+from motion_control.ros.controller_bag import ControllerBag
 from motion_control.ros.follow_action import FollowJointTrajectoryServer
 from motion_control.ros.messages import (
     DiagnosticsMessage,
@@ -129,7 +131,10 @@ class ControllerNode(Node):
         # the state as CDR bytes (cdr): rclpy's conversion of each message was the larger part
         # of the loop's cost
         self._states = JointStateReader()
-        self.create_subscription(JointState, "joint_states", self._on_state, 10, raw=True)
+        self._state_sub = self.create_subscription(JointState, "joint_states", self._on_state,
+                                                   10, raw=True)
+        # resolved names, once (each property is a call into rcl): the bag's topics
+        self._state_topic, self._cmd_topic = self._state_sub.topic_name, self._cmd_pub.topic_name
         self.create_subscription(JointTrajectory, "~/joint_trajectory", self._on_trajectory, 10)
         self.create_subscription(MultiDOFJointTrajectory, "~/task_trajectory",
                                  self._on_task_trajectory, 10)
@@ -155,6 +160,11 @@ class ControllerNode(Node):
             f"{self.model.name}: {n} joints {names}, effort limits "
             f"{np.round(self.core.loop.upper, 3).tolist()}; {self.core.describe()} (gains "
             f"derived again at the first state)")
+        # record_bag: the bag this process writes (ControllerBag), swapped whole by a change
+        self._bag: ControllerBag | None = None
+        self._bag_path = values["record_bag"]
+        if self._bag_path:
+            self._bag = self._open_bag(self._bag_path)  # refused: the node does not start
         apply_scheduling(values["realtime_priority"], values["cpu_affinity"], self._log)
         self._params = ParameterThread(self)  # after the scheduling: it is not realtime
 
@@ -164,7 +174,26 @@ class ControllerNode(Node):
                 handed.cancel()
             self._params.close()
             self._params = None
+        if self._bag is not None:
+            bag, self._bag = self._bag, None
+            bag.close()
         super().destroy_node()
+
+    def _open_bag(self, path: str) -> ControllerBag:
+        """A ControllerBag at ``path`` of this node's default topics (record's: the step-path
+        ones tapped, the rest subscribed); SettingsError when the folder cannot be made."""
+        tapped = {self._state_topic: "sensor_msgs/msg/JointState",
+                  self._cmd_topic: "std_msgs/msg/Float64MultiArray",
+                  self._ref_pub.topic_name: "sensor_msgs/msg/JointState",
+                  self._err_pub.topic_name: "sensor_msgs/msg/JointState",
+                  self._task_ref_pub.topic_name: "geometry_msgs/msg/PoseStamped",
+                  self._task_err_pub.topic_name: "sensor_msgs/msg/JointState"}
+        others = [self.resolve_topic_name(t) for t in (
+            "~/joint_trajectory", "~/task_trajectory", "~/target_pose", "/diagnostics",
+            "/parameter_events")]
+        bag = ControllerBag(self, path, tapped, others, say=self._log.info)
+        self._log.info(f"record_bag: recording the default topics into {bag.path}")
+        return bag
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         """The verdict on a set of changes. On the parameter thread (``ros2 param set``) the
@@ -173,6 +202,32 @@ class ControllerNode(Node):
         thread waits; called on the loop thread itself (the node's own code, a test), it is
         done at once."""
         changes = {p.name: p.value for p in params}
+        path = changes.pop("record_bag", None)
+        if path is None or path == self._bag_path:
+            return self._set_core_parameters(changes)
+        opened = None
+        if path:
+            try:  # first: a bag that cannot be made refuses the whole set
+                opened = self._open_bag(path)
+            except MotionControlError as exc:
+                self._log.warning(f"refused record_bag {path!r}: {exc}")
+                return SetParametersResult(successful=False, reason=str(exc))
+        result = self._set_core_parameters(changes)
+        if not result.successful:  # nothing half-applied: the new bag goes again
+            if opened is not None:
+                opened.discard()
+            return result
+        old, self._bag, self._bag_path = self._bag, opened, path
+        if old is not None:
+            old.close()
+            self._log.info(f"record_bag: {old.path} finished, {old.writer.message_count} "
+                           f"messages")
+        return result
+
+    def _set_core_parameters(self, changes: dict[str, Any]) -> SetParametersResult:
+        """The core's verdict on ``changes`` (see _on_set_parameters), applied when accepted."""
+        if not changes:
+            return SetParametersResult(successful=True)
         if self._params is None or not self._params.is_current():
             t0 = time.perf_counter()
             try:
@@ -214,6 +269,9 @@ class ControllerNode(Node):
     def _on_state(self, raw: bytes) -> None:
         t0 = time.perf_counter()
         core = self.core
+        bag = self._bag
+        if bag is not None:  # every state taken, as it came (unreadable ones too)
+            bag.add(self._state_topic, raw)
         try:
             state = self._states.read(raw)
         except ValueError as exc:
@@ -225,12 +283,16 @@ class ControllerNode(Node):
             return
         if core.resend:  # the same answer again: it names that state
             self._cmd_pub.publish(self._cmd)
+            if bag is not None:
+                bag.add(self._cmd_topic, self._cmd)
             return
         n = len(command)
         self._cmd = command_bytes(f"{ANSWER_LABEL}{stamp_to_ns(state)}", n, n, command)
         t_pub = time.perf_counter()
         self._cmd_pub.publish(self._cmd)
         self._t_answered = time.perf_counter()
+        if bag is not None:
+            bag.add(self._cmd_topic, self._cmd)
         core.timing.add(t0, t_pub, self._t_answered)
         if core.monitor:
             # what this command was computed from, kept now: the publish comes later, and a
@@ -267,20 +329,25 @@ class ControllerNode(Node):
         if m is None:
             return
         self._monitored = None
+        bag = self._bag  # record_bag: it reads every sample
         if m.law.space == "task":
             r, e = self._task_ref_msg, self._task_err_msg
             r.header.stamp = e.header.stamp = m.stamp
-            if self._task_ref_pub.get_subscription_count():
+            if self._task_ref_pub.get_subscription_count() or bag is not None:
                 se3_to_pose(m.q_d, r.pose)
                 self._task_ref_pub.publish(r)
-            if self._task_err_pub.get_subscription_count():
+                if bag is not None:
+                    bag.add(self._task_ref_pub.topic_name, serialize_message(r))
+            if self._task_err_pub.get_subscription_count() or bag is not None:
                 e.header.frame_id = m.law.name
                 e.position, e.velocity = m.error.tolist(), m.error_rate.tolist()
                 self._task_err_pub.publish(e)
+                if bag is not None:
+                    bag.add(self._task_err_pub.topic_name, serialize_message(e))
             return
         read = (self._ref_pub.get_subscription_count(), self._err_pub.get_subscription_count(),
                 self.follow.state_readers())
-        if not any(read):
+        if not any(read) and bag is None:
             return
         o, r, e = self.core.out, self._ref_msg, self._err_msg
         r.header.stamp = e.header.stamp = m.stamp
@@ -292,6 +359,9 @@ class ControllerNode(Node):
             self._ref_pub.publish(r)
         if read[1]:
             self._err_pub.publish(e)
+        if bag is not None:
+            bag.add(self._ref_pub.topic_name, serialize_message(r))
+            bag.add(self._err_pub.topic_name, serialize_message(e))
         if read[2]:
             self.follow.publish_state(r, e, m.q[o], m.v[o], m.a_d[o])
 
@@ -340,6 +410,9 @@ class ControllerNode(Node):
         if command is not None:
             self._safe_cmd.data = command.tolist()
             self._cmd_pub.publish(self._safe_cmd)
+            bag = self._bag
+            if bag is not None:
+                bag.add(self._cmd_topic, serialize_message(self._safe_cmd))
 
     def diagnostics(self) -> DiagnosticStatus:
         """The control loop's health as one DiagnosticStatus (refilled by the next call)."""

@@ -10,7 +10,12 @@ faster on one machine than another, ±15 % between runs on one) and its drift wi
 not enter a ratio. Each bag is checked: every 1 ms state stamp from its first
 to its last, every command of those states, ``~/reference`` every ``monitor_every`` ms.
 
-Run: python bench/bench_record.py [--rounds 5] [--seconds 4] [-- RECORD ARGS...]
+``--how controller`` records with the controller's ``record_bag`` parameter instead (the bag
+written from inside its process, set and cleared over SetParameters); ``--how both`` measures
+the two ways in each round, each against the alone windows on either side of it.
+
+Run: python bench/bench_record.py [--rounds 5] [--seconds 4] [--how record|controller|both]
+     [-- RECORD ARGS...]
 """
 
 from __future__ import annotations
@@ -68,9 +73,14 @@ def main() -> None:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--seconds", type=float, default=4.0, help="s per window")
+    ap.add_argument("--how", choices=("record", "controller", "both"), default="record",
+                    help="a record process, the controller's record_bag, or both in turn")
     ap.add_argument("record_args", nargs="*", help="more arguments for record (after --)")
     args = ap.parse_args()
     from diagnostic_msgs.msg import DiagnosticArray
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    hows = ["record", "controller"] if args.how == "both" else [args.how]
 
     e = env()
     nodes = start_nodes(["sim_bridge.node", "motion_control.ros.controller_node"],
@@ -83,10 +93,23 @@ def main() -> None:
                 states = {kv.key: kv.value for kv in st.values}["states"]
                 seen.append((time.monotonic(), int(states)))
 
-    rows = []
+    rows: dict[str, list] = {how: [] for how in hows}
     try:
         with probe(e, "bench") as (node, ex), tempfile.TemporaryDirectory() as tmp:
             node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
+            params = node.create_client(SetParameters, "/motion_controller/set_parameters")
+
+            def record_bag(path: str) -> None:
+                req = SetParameters.Request(parameters=[Parameter(
+                    name="record_bag", value=ParameterValue(
+                        type=ParameterType.PARAMETER_STRING, string_value=path))])
+                future = params.call_async(req)
+                end = time.monotonic() + 30
+                while not future.done() and time.monotonic() < end:
+                    ex.spin_once(timeout_sec=0.05)
+                result = future.result().results[0] if future.done() else None
+                if result is None or not result.successful:
+                    raise SystemExit(f"record_bag {path!r}: {result}")
 
             def spin(seconds: float) -> None:
                 end = time.monotonic() + seconds
@@ -105,30 +128,40 @@ def main() -> None:
             spin(2.0)
             alone = [window()]
             for r in range(args.rounds):
-                bag = Path(tmp) / f"round{r}"
-                rec = subprocess.Popen([sys.executable, "-m", "motion_control.cli.record", "-o",
-                                        str(bag), "--quiet", *args.record_args], env=e,
-                                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-                spin(SETTLE)
-                recorded = window()
-                rec.send_signal(signal.SIGINT)
-                rec.wait(60)
-                spin(1.0)
-                alone.append(window())
-                base = (alone[-2] + alone[-1]) / 2
-                rows.append((base, recorded, lost(bag)))
-                print(f"round {r + 1}: alone {alone[-2]:6.0f} before, {alone[-1]:6.0f} after, "
-                      f"recorded {recorded:6.0f} it/s: ratio {recorded / base:.2f}; "
-                      f"lost {rows[-1][2]}", flush=True)
+                for how in hows:
+                    bag = Path(tmp) / f"{how}{r}"
+                    if how == "record":
+                        rec = subprocess.Popen(
+                            [sys.executable, "-m", "motion_control.cli.record", "-o", str(bag),
+                             "--quiet", *args.record_args], env=e, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+                        spin(SETTLE)
+                    else:  # no participant, no discovery: the loop settles at once
+                        record_bag(str(bag))
+                        spin(1.0)
+                    recorded = window()
+                    if how == "record":
+                        rec.send_signal(signal.SIGINT)
+                        rec.wait(60)
+                    else:
+                        record_bag("")
+                    spin(1.0)
+                    alone.append(window())
+                    base = (alone[-2] + alone[-1]) / 2
+                    rows[how].append((base, recorded, lost(bag)))
+                    print(f"round {r + 1}, {how}: alone {alone[-2]:6.0f} before, "
+                          f"{alone[-1]:6.0f} after, recorded {recorded:6.0f} it/s: ratio "
+                          f"{recorded / base:.2f}; lost {rows[how][-1][2]}", flush=True)
     finally:
         terminate(list(reversed(nodes)), signal.SIGINT, 20)
-    ratios = [b / a for a, b, _ in rows]
-    print(f"recording / alone, {len(rows)} paired windows of {args.seconds:.0f} s: median "
-          f"{statistics.median(ratios):.2f} (min {min(ratios):.2f}, max {max(ratios):.2f}); "
-          f"alone median {statistics.median(a for a, _, _ in rows):.0f} it/s; lost in all bags: "
-          f"{sum(x['states'] for *_, x in rows)} states of {sum(x['of'] for *_, x in rows)}, "
-          f"{sum(x['commands'] for *_, x in rows)} commands, "
-          f"{sum(x['reference gaps'] for *_, x in rows)} reference gaps")
+    for how, got in rows.items():
+        ratios = [b / a for a, b, _ in got]
+        print(f"{how}: recording / alone, {len(got)} paired windows of {args.seconds:.0f} s: "
+              f"median {statistics.median(ratios):.2f} (min {min(ratios):.2f}, max "
+              f"{max(ratios):.2f}); alone median {statistics.median(a for a, _, _ in got):.0f} "
+              f"it/s; lost in all bags: {sum(x['states'] for *_, x in got)} states of "
+              f"{sum(x['of'] for *_, x in got)}, {sum(x['commands'] for *_, x in got)} "
+              f"commands, {sum(x['reference gaps'] for *_, x in got)} reference gaps")
 
 
 if __name__ == "__main__":

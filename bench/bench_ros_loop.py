@@ -7,7 +7,11 @@ Our nodes hand Fast DDS the package's profile (config/fastdds_profile.xml) unles
 environment sets one; the bare baselines run as they are (the middleware's defaults) and, for
 the ping-pong, a second time with the package's profile, so both ratios are printed.
 
-Run: python bench/bench_ros_loop.py [--seconds 5] [--executor events|single]
+``--rounds N`` measures the two ping-pongs and our lockstep N times, in turn (the order
+reversed every other round, so the machine's drift within a run does not favour one), and
+prints each round's ratios and their medians.
+
+Run: python bench/bench_ros_loop.py [--seconds 5] [--executor events|single] [--rounds 1]
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ import argparse
 import os
 import random
 import signal
+import statistics
 import subprocess
 import sys
 import time
@@ -179,14 +184,28 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--seconds", type=float, default=5.0)
     ap.add_argument("--executor", default="events", choices=["events", "single"])
+    ap.add_argument("--rounds", type=int, default=1,
+                    help="ping-pongs and lockstep this many times, in turn")
     ap.add_argument("--node-args", nargs=argparse.REMAINDER, default=[],
                     help="extra --ros-args for both nodes, e.g. -p use_sim_time:=false")
     args = ap.parse_args()
     base = no_ros_rate(args.seconds)
-    pp_rate, pp_rtt = pingpong(args.seconds, args.executor)
-    pf_rate, pf_rtt = pingpong(args.seconds, args.executor, profile=True)
     bare = bare_lockstep(args.seconds)
-    ls = lockstep(args.seconds, args.executor, args.node_args)
+    rounds = []
+    for r in range(args.rounds):
+        got = {}
+        steps = [("pp", lambda: pingpong(args.seconds, args.executor)),
+                 ("pf", lambda: pingpong(args.seconds, args.executor, profile=True)),
+                 ("ls", lambda: lockstep(args.seconds, args.executor, args.node_args))]
+        for key, measure in (steps if r % 2 == 0 else steps[::-1]):
+            got[key] = measure()
+        rounds.append(got)
+        if args.rounds > 1:
+            print(f"round {r + 1}: ping-pong {got['pp'][0]:.0f}, with the profile "
+                  f"{got['pf'][0]:.0f}, lockstep {got['ls']['rate']:.0f} it/s = "
+                  f"{got['ls']['rate'] / got['pp'][0]:.2f} and "
+                  f"{got['ls']['rate'] / got['pf'][0]:.2f}", flush=True)
+    (pp_rate, pp_rtt), (pf_rate, pf_rtt), ls = (rounds[-1][k] for k in ("pp", "pf", "ls"))
     print(f"executor {args.executor}, {args.seconds:.0f} s each")
     print(f"  no-ROS loop (pybullet + inverse_dynamics): {base:8.0f} it/s")
     print(f"  bare ping-pong, two processes:              {pp_rate:8.0f} it/s "
@@ -203,6 +222,13 @@ def main() -> None:
     print(f"  controller compute per state (diagnostics): median {ls['compute_median']:.1f} µs,"
           f" p99 {ls['compute_p99']:.1f} µs up to the publish call; the publish call itself "
           f"median {ls['publish_median']:.1f} µs")
+    if args.rounds > 1:
+        to_pp = [g["ls"]["rate"] / g["pp"][0] for g in rounds]
+        to_pf = [g["ls"]["rate"] / g["pf"][0] for g in rounds]
+        print(f"  {args.rounds} rounds (the lines above: the last): lockstep / ping-pong median "
+              f"{statistics.median(to_pp):.2f} ({min(to_pp):.2f}-{max(to_pp):.2f}), / the "
+              f"ping-pong with the profile median {statistics.median(to_pf):.2f} "
+              f"({min(to_pf):.2f}-{max(to_pf):.2f})")
 
 
 if __name__ == "__main__":

@@ -58,6 +58,18 @@ def ros_env(domain: int) -> dict[str, str]:
     return env
 
 
+def threads(pid: int) -> dict[int, str]:
+    """The threads of a process, thread id -> name (/proc/<pid>/task/<tid>/comm); one that
+    ends while they are listed is left out."""
+    out = {}
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        try:
+            out[int(tid)] = Path(f"/proc/{pid}/task/{tid}/comm").read_text().strip()
+        except OSError:
+            continue
+    return out
+
+
 ALL: list[Proc] = []  # every process started, so a failed teardown still leaves none behind
 
 

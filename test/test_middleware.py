@@ -17,7 +17,7 @@ from motion_control.ros.middleware import (
     profile_path,
 )
 
-from ros_helpers import System
+from ros_helpers import System, threads
 
 FASTDDS_XMLNS = "{http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles}"
 
@@ -71,10 +71,10 @@ def test_the_profile_is_a_default_data_writer_profile_that_suppresses_nacks_a_fe
 def _event_thread_wakes(pid: int) -> int:
     """Voluntary context switches, so far, of the process's Fast DDS event threads."""
     total = 0
-    for tid in os.listdir(f"/proc/{pid}/task"):
+    for tid, name in threads(pid).items():
+        if not name.startswith("dds.ev"):
+            continue
         try:
-            if not Path(f"/proc/{pid}/task/{tid}/comm").read_text().startswith("dds.ev"):
-                continue
             for line in Path(f"/proc/{pid}/task/{tid}/status").read_text().splitlines():
                 if line.startswith("voluntary_ctxt_switches"):
                     total += int(line.split()[1])

@@ -22,7 +22,7 @@ from sensor_msgs.msg import JointState
 from motion_control.core.robots import BUILTIN_ROBOTS
 from motion_control.ros.run import make_executor, spin_once_paced
 
-from ros_helpers import BIN, IIWA, Proc, fresh_domain, ros_env
+from ros_helpers import BIN, IIWA, Proc, fresh_domain, ros_env, threads
 
 pytestmark = pytest.mark.timeout(120)
 JOINTS = list(BUILTIN_ROBOTS["iiwa"].joints)
@@ -320,26 +320,20 @@ def test_by_default_the_monitor_topics_carry_every_tenth_command():
 
 
 def _scheduling(pid: int, skip: str = "") -> tuple[set[int], set[frozenset[int]]]:
-    """The scheduling policies and CPU sets of every thread of a process (but those whose
-    name, /proc/<pid>/task/<tid>/comm, is ``skip``)."""
+    """The scheduling policies and CPU sets of every thread of a process (but those named
+    ``skip``)."""
     policies, cpus = set(), set()
-    for tid in os.listdir(f"/proc/{pid}/task"):
-        with open(f"/proc/{pid}/task/{tid}/comm") as fh:
-            if skip and fh.read().strip() == skip:
-                continue
-        policies.add(os.sched_getscheduler(int(tid)))
-        cpus.add(frozenset(os.sched_getaffinity(int(tid))))
+    for tid, name in threads(pid).items():
+        if skip and name == skip:
+            continue
+        policies.add(os.sched_getscheduler(tid))
+        cpus.add(frozenset(os.sched_getaffinity(tid)))
     return policies, cpus
 
 
 def _thread_policies(pid: int, name: str) -> list[int]:
     """The scheduling policy of each thread of a process named ``name``."""
-    out = []
-    for tid in os.listdir(f"/proc/{pid}/task"):
-        with open(f"/proc/{pid}/task/{tid}/comm") as fh:
-            if fh.read().strip() == name:
-                out.append(os.sched_getscheduler(int(tid)))
-    return out
+    return [os.sched_getscheduler(tid) for tid, n in threads(pid).items() if n == name]
 
 
 def _may_use_fifo() -> bool:

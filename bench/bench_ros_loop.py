@@ -5,7 +5,8 @@ controller's compute time per state from /diagnostics.
 
 Our nodes hand Fast DDS the package's profile (config/fastdds_profile.xml) unless the
 environment sets one; the bare baselines run as they are (the middleware's defaults) and, for
-the ping-pong, a second time with the package's profile, so both ratios are printed.
+the ping-pong and the bare lockstep loop, a second time with the package's profile, so both
+ratios are printed.
 
 ``--rounds N`` measures the two ping-pongs and our lockstep N times, in turn (the order
 reversed every other round, so the machine's drift within a run does not favour one), and
@@ -115,10 +116,13 @@ def pingpong(seconds: float, executor: str, profile: bool = False) -> tuple[floa
         pong.wait(10)
 
 
-def bare_lockstep(seconds: float) -> float:
+def bare_lockstep(seconds: float, profile: bool = False) -> float:
     """Steps/s of the bare loop (bench/bare_realtime.py: pybullet iiwa, a pin.rnea computed
-    torque, the same message types, nothing of this package) stepping on each answer."""
+    torque, the same message types, nothing of this package) stepping on each answer; with
+    ``profile`` both processes use the package's Fast DDS profile."""
     e = env()
+    if profile:
+        e["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile_path())
     ctrl = subprocess.Popen([sys.executable, str(HERE / "bare_realtime.py"), "ctrl", "--seconds",
                              str(seconds + 60)], env=e, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
@@ -196,16 +200,20 @@ def main() -> None:
         got = {}
         steps = [("pp", lambda: pingpong(args.seconds, args.executor)),
                  ("pf", lambda: pingpong(args.seconds, args.executor, profile=True)),
+                 ("bf", lambda: bare_lockstep(args.seconds, profile=True)),
                  ("ls", lambda: lockstep(args.seconds, args.executor, args.node_args))]
         for key, measure in (steps if r % 2 == 0 else steps[::-1]):
             got[key] = measure()
         rounds.append(got)
         if args.rounds > 1:
             print(f"round {r + 1}: ping-pong {got['pp'][0]:.0f}, with the profile "
-                  f"{got['pf'][0]:.0f}, lockstep {got['ls']['rate']:.0f} it/s = "
-                  f"{got['ls']['rate'] / got['pp'][0]:.2f} and "
-                  f"{got['ls']['rate'] / got['pf'][0]:.2f}", flush=True)
-    (pp_rate, pp_rtt), (pf_rate, pf_rtt), ls = (rounds[-1][k] for k in ("pp", "pf", "ls"))
+                  f"{got['pf'][0]:.0f}, bare lockstep with the profile {got['bf']:.0f}, "
+                  f"lockstep {got['ls']['rate']:.0f} it/s = "
+                  f"{got['ls']['rate'] / got['pp'][0]:.2f}, "
+                  f"{got['ls']['rate'] / got['pf'][0]:.2f} and "
+                  f"{got['ls']['rate'] / got['bf']:.2f} of them", flush=True)
+    (pp_rate, pp_rtt), (pf_rate, pf_rtt), bare_pf, ls = (rounds[-1][k] for k in
+                                                         ("pp", "pf", "bf", "ls"))
     print(f"executor {args.executor}, {args.seconds:.0f} s each")
     print(f"  no-ROS loop (pybullet + inverse_dynamics): {base:8.0f} it/s")
     print(f"  bare ping-pong, two processes:              {pp_rate:8.0f} it/s "
@@ -214,10 +222,13 @@ def main() -> None:
           f"(median round trip {pf_rtt:.0f} µs)")
     print(f"  bare lockstep (pybullet + pin.rnea):        {bare:8.0f} it/s "
           f"= {bare / pp_rate:.2f} of ping-pong")
+    print(f"  bare lockstep with the package's profile:   {bare_pf:8.0f} it/s "
+          f"= {bare_pf / pf_rate:.2f} of the ping-pong with the profile")
     print(f"  lockstep sim + controller, two processes:   {ls['rate']:8.0f} it/s "
           f"= {ls['rate'] / base:.2f} of no-ROS, {ls['rate'] / pp_rate:.2f} of ping-pong, "
           f"{ls['rate'] / pf_rate:.2f} of the ping-pong with the profile, "
-          f"{ls['rate'] / bare:.2f} of the bare lockstep; real-time factor "
+          f"{ls['rate'] / bare:.2f} of the bare lockstep, {ls['rate'] / bare_pf:.2f} of the bare "
+          f"lockstep with the profile; real-time factor "
           f"{ls['rate'] * 0.001:.2f}")
     print(f"  controller compute per state (diagnostics): median {ls['compute_median']:.1f} µs,"
           f" p99 {ls['compute_p99']:.1f} µs up to the publish call; the publish call itself "
@@ -225,10 +236,12 @@ def main() -> None:
     if args.rounds > 1:
         to_pp = [g["ls"]["rate"] / g["pp"][0] for g in rounds]
         to_pf = [g["ls"]["rate"] / g["pf"][0] for g in rounds]
+        to_bf = [g["ls"]["rate"] / g["bf"] for g in rounds]
         print(f"  {args.rounds} rounds (the lines above: the last): lockstep / ping-pong median "
               f"{statistics.median(to_pp):.2f} ({min(to_pp):.2f}-{max(to_pp):.2f}), / the "
               f"ping-pong with the profile median {statistics.median(to_pf):.2f} "
-              f"({min(to_pf):.2f}-{max(to_pf):.2f})")
+              f"({min(to_pf):.2f}-{max(to_pf):.2f}), / the bare lockstep with the profile "
+              f"median {statistics.median(to_bf):.2f} ({min(to_bf):.2f}-{max(to_bf):.2f})")
 
 
 if __name__ == "__main__":

@@ -136,16 +136,17 @@ class ControllerBag:
 
     def close(self) -> None:
         """Write what is queued, finish the bag (summary, metadata.yaml) and drop the node of
-        the other topics. Idempotent."""
+        the other topics. Idempotent. The caller must have stopped handing messages over (the
+        node swaps its bag under a lock first): what comes after this is dropped."""
         if self._stop.is_set():
             return
-        self.add = _drop
         self._stop.set()
         self._thread.join()
         try:
             if not self.failed:
                 self._write_queued()
                 self._others.take()
+            self.add = _drop
             self.writer.close()
         except Exception as exc:  # noqa: BLE001 - the node must stop all the same
             self._say(f"record_bag {self.path}: finishing the bag failed: {exc}")

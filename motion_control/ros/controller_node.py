@@ -5,6 +5,7 @@ it returns is published."""
 from __future__ import annotations
 
 import math
+import threading
 import time
 from collections import deque
 from typing import Any, NamedTuple
@@ -162,6 +163,9 @@ class ControllerNode(Node):
             f"derived again at the first state)")
         # record_bag: the bag this process writes (ControllerBag), swapped whole by a change
         self._bag: ControllerBag | None = None
+        # held while a message is handed to the bag and while the bag is swapped: each message
+        # goes to the bag before or to the one after, none to a bag being finished
+        self._bag_lock = threading.Lock()
         self._bag_path = values["record_bag"]
         if self._bag_path:
             self._bag = self._open_bag(self._bag_path)  # refused: the node does not start
@@ -175,7 +179,8 @@ class ControllerNode(Node):
             self._params.close()
             self._params = None
         if self._bag is not None:
-            bag, self._bag = self._bag, None
+            with self._bag_lock:
+                bag, self._bag = self._bag, None
             bag.close()
         super().destroy_node()
 
@@ -217,7 +222,8 @@ class ControllerNode(Node):
             if opened is not None:
                 opened.discard()
             return result
-        old, self._bag, self._bag_path = self._bag, opened, path
+        with self._bag_lock:
+            old, self._bag, self._bag_path = self._bag, opened, path
         if old is not None:
             old.close()
             self._log.info(f"record_bag: {old.path} finished, {old.writer.message_count} "
@@ -269,9 +275,8 @@ class ControllerNode(Node):
     def _on_state(self, raw: bytes) -> None:
         t0 = time.perf_counter()
         core = self.core
-        bag = self._bag
-        if bag is not None:  # every state taken, as it came (unreadable ones too)
-            bag.add(self._state_topic, raw)
+        if self._bag is not None:  # every state taken, as it came (unreadable ones too)
+            self._to_bag(self._state_topic, raw)
         try:
             state = self._states.read(raw)
         except ValueError as exc:
@@ -283,16 +288,16 @@ class ControllerNode(Node):
             return
         if core.resend:  # the same answer again: it names that state
             self._cmd_pub.publish(self._cmd)
-            if bag is not None:
-                bag.add(self._cmd_topic, self._cmd)
+            if self._bag is not None:
+                self._to_bag(self._cmd_topic, self._cmd)
             return
         n = len(command)
         self._cmd = command_bytes(f"{ANSWER_LABEL}{stamp_to_ns(state)}", n, n, command)
         t_pub = time.perf_counter()
         self._cmd_pub.publish(self._cmd)
         self._t_answered = time.perf_counter()
-        if bag is not None:
-            bag.add(self._cmd_topic, self._cmd)
+        if self._bag is not None:
+            self._to_bag(self._cmd_topic, self._cmd)
         core.timing.add(t0, t_pub, self._t_answered)
         if core.monitor:
             # what this command was computed from, kept now: the publish comes later, and a
@@ -308,6 +313,12 @@ class ControllerNode(Node):
             self.deferred.due(self.follow.after_command)
         if self._handed:
             self.deferred.due(self._advance)
+
+    def _to_bag(self, topic: str, data: bytes) -> None:
+        """Hand one message to the bag in force (record_bag), if one still is."""
+        with self._bag_lock:
+            if self._bag is not None:
+                self._bag.add(topic, data)
 
     def slack(self) -> float:
         """s left for deferred work: inf right after a command went out (JUST_ANSWERED) or
@@ -337,13 +348,13 @@ class ControllerNode(Node):
                 se3_to_pose(m.q_d, r.pose)
                 self._task_ref_pub.publish(r)
                 if bag is not None:
-                    bag.add(self._task_ref_pub.topic_name, serialize_message(r))
+                    self._to_bag(self._task_ref_pub.topic_name, serialize_message(r))
             if self._task_err_pub.get_subscription_count() or bag is not None:
                 e.header.frame_id = m.law.name
                 e.position, e.velocity = m.error.tolist(), m.error_rate.tolist()
                 self._task_err_pub.publish(e)
                 if bag is not None:
-                    bag.add(self._task_err_pub.topic_name, serialize_message(e))
+                    self._to_bag(self._task_err_pub.topic_name, serialize_message(e))
             return
         read = (self._ref_pub.get_subscription_count(), self._err_pub.get_subscription_count(),
                 self.follow.state_readers())
@@ -360,8 +371,8 @@ class ControllerNode(Node):
         if read[1]:
             self._err_pub.publish(e)
         if bag is not None:
-            bag.add(self._ref_pub.topic_name, serialize_message(r))
-            bag.add(self._err_pub.topic_name, serialize_message(e))
+            self._to_bag(self._ref_pub.topic_name, serialize_message(r))
+            self._to_bag(self._err_pub.topic_name, serialize_message(e))
         if read[2]:
             self.follow.publish_state(r, e, m.q[o], m.v[o], m.a_d[o])
 
@@ -410,9 +421,8 @@ class ControllerNode(Node):
         if command is not None:
             self._safe_cmd.data = command.tolist()
             self._cmd_pub.publish(self._safe_cmd)
-            bag = self._bag
-            if bag is not None:
-                bag.add(self._cmd_topic, serialize_message(self._safe_cmd))
+            if self._bag is not None:
+                self._to_bag(self._cmd_topic, serialize_message(self._safe_cmd))
 
     def diagnostics(self) -> DiagnosticStatus:
         """The control loop's health as one DiagnosticStatus (refilled by the next call)."""

@@ -85,6 +85,27 @@ def test_the_bag_holds_every_state_command_and_monitor_sample_of_a_lockstep_run(
     assert stamps_of["second"][0] - stamps_of["first"][-1] == STEP_NS
 
 
+def test_a_task_law_s_monitor_samples_are_in_the_bag_whether_read_or_not(tmp_path):
+    """Under a task law the monitor topics are ~/task_reference and ~/task_error: one sample of
+    each per command in the bag, though the probe reads neither."""
+    from geometry_msgs.msg import PoseStamped
+
+    bag_dir = tmp_path / "task"
+    with System(tmp_path, ctl_args=["-p", "controller:=task_inverse_dynamics",
+                                    "-p", f"record_bag:={bag_dir}"]) as system:
+        system.wait_sim_time(1.0)
+    check_bag(bag_dir)
+    bag = read_bag(bag_dir)
+    stamps = np.unique([ns(deserialize_message(m.data, JointState))
+                        for m in bag.on("/joint_states")])
+    assert len(stamps) > 500
+    for topic, kind in (("/motion_controller/task_reference", PoseStamped),
+                        ("/motion_controller/task_error", JointState)):
+        got = {ns(deserialize_message(m.data, kind)) for m in bag.on(topic)}
+        assert set(stamps[1:-1]) <= got, f"{topic}: a sample is missing"
+    assert not bag.on("/motion_controller/reference")
+
+
 @pytest.fixture
 def node(tmp_path):
     """A controller node in this process, on a context of its own."""

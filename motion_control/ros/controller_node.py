@@ -344,15 +344,19 @@ class ControllerNode(Node):
         if m.law.space == "task":
             r, e = self._task_ref_msg, self._task_err_msg
             r.header.stamp = e.header.stamp = m.stamp
-            if self._task_ref_pub.get_subscription_count() or bag is not None:
+            read = (self._task_ref_pub.get_subscription_count(),
+                    self._task_err_pub.get_subscription_count())
+            if read[0] or bag is not None:
                 se3_to_pose(m.q_d, r.pose)
-                self._task_ref_pub.publish(r)
+                if read[0]:
+                    self._task_ref_pub.publish(r)
                 if bag is not None:
                     self._to_bag(self._task_ref_pub.topic_name, serialize_message(r))
-            if self._task_err_pub.get_subscription_count() or bag is not None:
+            if read[1] or bag is not None:
                 e.header.frame_id = m.law.name
                 e.position, e.velocity = m.error.tolist(), m.error_rate.tolist()
-                self._task_err_pub.publish(e)
+                if read[1]:
+                    self._task_err_pub.publish(e)
                 if bag is not None:
                     self._to_bag(self._task_err_pub.topic_name, serialize_message(e))
             return

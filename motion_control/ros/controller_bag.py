@@ -28,7 +28,7 @@ import shutil
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from pathlib import Path
 
 from motion_control.bag.writer import BagWriter
@@ -42,24 +42,25 @@ DISCOVERY_PERIOD = 0.5
 
 
 class ControllerBag:
-    """``ControllerBag(node, path, tapped, others, say)``: a bag at ``path`` (a folder that must
-    not exist, in a writable place; else SettingsError naming what to change, and nothing is
-    created). ``add(topic, data)`` queues one message of a ``tapped`` topic (name -> type) as
-    its CDR bytes; ``others`` (names) are subscribed on a node of their own in ``node``'s
-    context. ``close()`` writes what is queued and finishes the bag; ``discard()`` also
+    """``ControllerBag(node, path, tapped, others, log)``: a bag at ``path`` (a folder that
+    must not exist, in a writable place, relative to the process's working folder; else
+    SettingsError naming what to change, and nothing is created). ``add(topic, data)`` queues
+    one message of a ``tapped`` topic (name -> type) as its CDR bytes; ``others`` (names) are
+    subscribed on a node of their own in ``node``'s context; ``log`` (info, error) says what
+    happens. ``close()`` writes what is queued and finishes the bag; ``discard()`` also
     removes it (a change refused after the bag was opened)."""
 
     def __init__(self, node, path: str, tapped: Mapping[str, str], others: list[str],
-                 say: Callable[[str], None]) -> None:
+                 log) -> None:
         import rclpy
         from rclpy.parameter import Parameter
 
         from motion_control.cli.record import Recorder
 
-        self.path = Path(path).expanduser()
+        self.path = Path(path).expanduser().absolute()  # as the logs name it
         self._node = node
         self._types = dict(tapped)
-        self._say = say
+        self._log = log  # info and error (the node's)
         if not str(path).strip():
             raise SettingsError("record_bag must name a folder for the bag ('' records nothing)")
         try:
@@ -79,7 +80,7 @@ class ControllerBag:
             f"{node.get_name()}_bag", namespace=node.get_namespace(), context=node.context,
             start_parameter_services=False, enable_rosout=False,
             parameter_overrides=[Parameter("start_type_description_service", value=False)])
-        self._others = Recorder(self._others_node, self.writer, list(others), say=say)
+        self._others = Recorder(self._others_node, self.writer, list(others), say=log.info)
         # subscribed now: the parameter event of the change that starts this bag is in it
         self._others.discover()
         self._stop = threading.Event()
@@ -110,8 +111,8 @@ class ControllerBag:
                     self.failed = f"{type(exc).__name__}: {exc}"
                     self._queue.clear()
                     self.add = _drop
-                    self._say(f"record_bag {self.path}: writing failed ({self.failed}); "
-                              f"recording stopped, the control loop runs on")
+                    self._log.error(f"record_bag {self.path}: writing failed ({self.failed}); "
+                                    f"recording stopped, the control loop runs on")
             if stopping:
                 return
 
@@ -131,7 +132,7 @@ class ControllerBag:
             if topic not in self.writer.topics:  # at its first message: the publishers known
                 self.writer.add_topic(topic, self._types[topic],
                                       *offered_qos(self._node, topic))
-                self._say(f"{topic}: recording into {self.path}")
+                self._log.info(f"{topic}: recording into {self.path}")
             self.writer.write_batch(topic, batch)
 
     def close(self) -> None:
@@ -149,7 +150,7 @@ class ControllerBag:
             self.add = _drop
             self.writer.close()
         except Exception as exc:  # noqa: BLE001 - the node must stop all the same
-            self._say(f"record_bag {self.path}: finishing the bag failed: {exc}")
+            self._log.error(f"record_bag {self.path}: finishing the bag failed: {exc}")
         self._others_node.destroy_node()
 
     def discard(self) -> None:

@@ -196,7 +196,7 @@ class ControllerNode(Node):
         others = [self.resolve_topic_name(t) for t in (
             "~/joint_trajectory", "~/task_trajectory", "~/target_pose", "/diagnostics",
             "/parameter_events")]
-        bag = ControllerBag(self, path, tapped, others, say=self._log.info)
+        bag = ControllerBag(self, path, tapped, others, self._log)
         self._log.info(f"record_bag: recording the default topics into {bag.path}")
         return bag
 

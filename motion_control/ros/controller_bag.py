@@ -31,7 +31,11 @@ from collections import deque
 from collections.abc import Mapping
 from pathlib import Path
 
+import rclpy
+from rclpy.parameter import Parameter
+
 from motion_control.bag.writer import BagWriter
+from motion_control.cli.record import Recorder, offered_qos
 from motion_control.core.errors import SettingsError
 
 #: s between two takes of the queue (a 1 kHz loop queues ~2 messages a ms; a take is a list
@@ -52,11 +56,6 @@ class ControllerBag:
 
     def __init__(self, node, path: str, tapped: Mapping[str, str], others: list[str],
                  log) -> None:
-        import rclpy
-        from rclpy.parameter import Parameter
-
-        from motion_control.cli.record import Recorder
-
         self.path = Path(path).expanduser().absolute()  # as the logs name it
         self._node = node
         self._types = dict(tapped)
@@ -118,8 +117,6 @@ class ControllerBag:
 
     def _write_queued(self) -> None:
         """Write what the queue holds, one batch per topic in the order queued."""
-        from motion_control.cli.record import offered_qos
-
         q = self._queue
         batches: dict[str, list[tuple[bytes, int, int]]] = {}
         for _ in range(len(q)):  # popleft: the loop thread appends meanwhile

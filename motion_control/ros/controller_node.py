@@ -169,6 +169,7 @@ class ControllerNode(Node):
         self._bag_path = values["record_bag"]
         if self._bag_path:
             self._bag = self._open_bag(self._bag_path)  # refused: the node does not start
+            self._log.info(f"record_bag: recording the default topics into {self._bag.path}")
         apply_scheduling(values["realtime_priority"], values["cpu_affinity"], self._log)
         self._params = ParameterThread(self)  # after the scheduling: it is not realtime
 
@@ -196,9 +197,7 @@ class ControllerNode(Node):
         others = [self.resolve_topic_name(t) for t in (
             "~/joint_trajectory", "~/task_trajectory", "~/target_pose", "/diagnostics",
             "/parameter_events")]
-        bag = ControllerBag(self, path, tapped, others, self._log)
-        self._log.info(f"record_bag: recording the default topics into {bag.path}")
-        return bag
+        return ControllerBag(self, path, tapped, others, self._log)
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         """The verdict on a set of changes. On the parameter thread (``ros2 param set``) the
@@ -224,6 +223,8 @@ class ControllerNode(Node):
             return result
         with self._bag_lock:
             old, self._bag, self._bag_path = self._bag, opened, path
+        if opened is not None:  # said once the change is applied, not when it may be refused
+            self._log.info(f"record_bag: recording the default topics into {opened.path}")
         if old is not None:
             old.close()
             self._log.info(f"record_bag: {old.path} finished, {old.writer.message_count} "

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import math
 import os
 import signal
 import subprocess
@@ -495,6 +496,31 @@ def test_bad_bags_give_clear_errors_and_no_traceback(tmp_path):
                                timeout=60, env=ros_env(fresh_domain()))
             assert r.returncode == 2 and why in r.stderr and "Traceback" not in r.stderr, \
                 (tool, r.stderr)
+    # a bag holding bytes that are no message of their topic's type (a raw recorder keeps
+    # what a bad publisher sent): report skips them, says how many, and reports the rest
+    garbled = tmp_path / "garbled"
+    with BagWriter(garbled) as w:
+        golden = read_bag(GOLDEN[0])
+        for topic, type_name in golden.topics.items():
+            w.add_topic(topic, type_name)
+        for m in golden.messages:
+            w.write(m.topic, m.data, m.log_time, m.publish_time)
+        w.write("/joint_states", b"\x00\x01\x00\x00\xff\xff\xff\x7f", m.log_time)
+        # readable, but what the controller refuses: too few positions, a NaN; and 1e308
+        first = deserialize_message(golden.on("/joint_states")[0].data, JointState)
+        n = len(first.name)
+        for position in ([0.0] * (n - 2), [math.nan] * n, [1e308] * n):
+            bad = JointState(name=list(first.name), position=position, velocity=[0.0] * n)
+            bad.header.stamp = first.header.stamp
+            w.write("/joint_states", serialize_message(bad), m.log_time)
+    r = subprocess.run([str(BIN / "report"), str(garbled), "-o", str(tmp_path / "out")],
+                       capture_output=True, text=True, timeout=120, env=ros_env(fresh_domain()))
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
+    assert "1 message(s) on /joint_states are not readable as sensor_msgs/msg/JointState: " \
+        "skipped" in r.stderr, r.stderr
+    assert "no plots: a value in the bag is too large to plot" in r.stderr, r.stderr
+    assert (tmp_path / "out" / "report.md").is_file()
+    assert ".png" not in r.stdout and not list((tmp_path / "out").glob("*.png")), r.stdout
     half = tmp_path / "half"
     half.mkdir()
     (half / "half_0.mcap").write_bytes(src[: len(src) // 2])

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -37,12 +38,24 @@ def _stamp(msg) -> float:
 
 
 def _deserialize(bag: Bag, topic: str):
+    """(bag message, message) for each of the topic's messages that reads as its type. A
+    recorder keeps what came, and a raw subscriber takes bytes that are no message too (a
+    bad publisher's): those are skipped, and their count said on stderr."""
     from rclpy.serialization import deserialize_message
 
     from motion_control.cli.record import message_class
 
     cls = message_class(bag.topics[topic])
-    return [(m, deserialize_message(m.data, cls)) for m in bag.on(topic)]
+    out, unreadable = [], 0
+    for m in bag.on(topic):
+        try:
+            out.append((m, deserialize_message(m.data, cls)))
+        except Exception:  # noqa: BLE001 - rclpy's RMWError (a private class) for bad bytes
+            unreadable += 1
+    if unreadable:
+        print(f"report: {unreadable} message(s) on {topic} are not readable as "
+              f"{bag.topics[topic]}: skipped", file=sys.stderr)
+    return out
 
 
 def law_switches(bag: Bag, node: str = "motion_controller") -> list[tuple[int, str]]:
@@ -112,13 +125,17 @@ class Analysis:
 
 
 def _columns(msgs, names: list[str], field: str = "position") -> Series:
-    """Stamps and one field of JointState messages, reordered to ``names``."""
+    """Stamps and one field of JointState messages, reordered to ``names``; a message that
+    lacks one of them, or whose field has not one finite value per name (a bad publisher's,
+    which the controller refused), is left out."""
     t, x = [], []
     for _, m in msgs:
-        if set(names) <= set(m.name):
+        values = getattr(m, field)
+        if set(names) <= set(m.name) and len(values) == len(m.name) and \
+                np.all(np.isfinite(values)):
             idx = [list(m.name).index(j) for j in names]
             t.append(_stamp(m))
-            x.append(np.asarray(getattr(m, field))[idx])
+            x.append(np.asarray(values)[idx])
     return Series(np.array(t), np.array(x) if x else np.empty((0, len(names))))
 
 
@@ -224,6 +241,10 @@ def analyse(bag: Bag) -> Analysis:
                     Series(t_cmd, tau), limit, source)
 
 
+#: the figures plot() writes
+PLOTS = ("joints.png", "error.png", "torque.png")
+
+
 def plot(out: Path, a: Analysis) -> list[Path]:
     import matplotlib
 
@@ -251,7 +272,7 @@ def plot(out: Path, a: Analysis) -> list[Path]:
     axes[-1, 0].set_xlabel("sim time [s]")
     fig.suptitle("joint positions and references (dotted: law switches)")
     fig.tight_layout()
-    paths.append(out / "joints.png")
+    paths.append(out / PLOTS[0])
     fig.savefig(paths[-1], dpi=90)
     plt.close(fig)
 
@@ -275,7 +296,7 @@ def plot(out: Path, a: Analysis) -> list[Path]:
     axes[-1, 0].set_xlabel("sim time [s]")
     fig.suptitle("tracking error norms")
     fig.tight_layout()
-    paths.append(out / "error.png")
+    paths.append(out / PLOTS[1])
     fig.savefig(paths[-1], dpi=90)
     plt.close(fig)
 
@@ -293,7 +314,7 @@ def plot(out: Path, a: Analysis) -> list[Path]:
     fig.suptitle(f"commanded torque per joint, each against its own limit (red; from "
                  f"{a.limit_source})")
     fig.tight_layout()
-    paths.append(out / "torque.png")
+    paths.append(out / PLOTS[2])
     fig.savefig(paths[-1], dpi=90)
     plt.close(fig)
     return paths
@@ -307,7 +328,19 @@ def make_report(bag_path: str | Path, out: str | Path | None = None) -> tuple[Pa
     out = Path(out) if out else Path(str(Path(bag_path).resolve()) + "_report")
     out.mkdir(parents=True, exist_ok=True)
     a = analyse(bag)
-    paths = plot(out, a)
+    try:
+        with warnings.catch_warnings():  # numpy's, inside matplotlib, before the error below
+            warnings.filterwarnings("ignore", "overflow encountered", RuntimeWarning)
+            paths = plot(out, a)
+    except OverflowError as exc:  # matplotlib's axes cannot span values near 1e308
+        import matplotlib.pyplot as plt
+
+        plt.close("all")
+        paths = []
+        for name in PLOTS:  # none left from an earlier report in this folder
+            (out / name).unlink(missing_ok=True)
+        print(f"report: no plots: a value in the bag is too large to plot ({exc}); the table "
+              f"is written", file=sys.stderr)
     text = table(a.segments)
     md = [f"# Report for `{bag_path}`", "", text, "", LEGEND,
           f"Effort limits from {a.limit_source}.", ""]
@@ -331,7 +364,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"report: {exc}", file=sys.stderr)
         return 2
     print(table)
-    print(f"report: {out}/report.md, {out}/joints.png, error.png, torque.png")
+    pngs = [name for name in PLOTS if (out / name).is_file()]
+    print(f"report: {out}/report.md" + (f", {out}/{', '.join(pngs)}" if pngs else ""))
     return 0
 
 

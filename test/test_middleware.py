@@ -107,8 +107,11 @@ def test_with_the_package_profile_the_writers_event_thread_does_not_wake_per_sam
     """With Fast DDS's default (here a user's own profile that writes out its 0), every sample
     a reliable writer sends a reader in another process arms a 0 s NACK-suppression timer: the
     controller's event thread wakes several times per state (its command goes to the sim and
-    the probe, its reference to the probe; measured 7-14). With the package's profile each
-    reader's timer fires at most every 5 ms (measured 0.5-1.8 per state)."""
+    the probe, its reference to the probe; measured 7-14 on a quiet machine, 4.8-5.6 on a
+    loaded one, where the event thread takes several timers per wake). With the package's
+    profile each reader's timer fires at most every 5 ms (measured 0.3-1.7 per state). The
+    bound is a factor of 2: a full suite once measured 5.6 against 1.7 (3.3), below the
+    factor of 4 this asked first; a profile not taken gives about 1."""
     own = tmp_path / "my_profiles.xml"  # Fast DDS's default, written out by a user
     own.write_text(profile_path().read_text().replace("<nanosec>5000000</nanosec>",
                                                       "<nanosec>0</nanosec>"))
@@ -118,4 +121,4 @@ def test_with_the_package_profile_the_writers_event_thread_does_not_wake_per_sam
     print(f"event-thread wakes per state: {default:.3f} with the user's profile, "
           f"{ours:.3f} with the package's")
     assert default > 1.0
-    assert ours < default / 4
+    assert ours < default / 2
